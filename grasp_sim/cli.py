@@ -59,6 +59,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
         figures=args.figures,
         refine=args.refine,
         videos=args.videos,
+        backend=args.backend,
+        address=args.address,
+        attempt_timeout=args.attempt_timeout or None,
     )
     meta = {
         "protocol": protocol.name,
@@ -69,6 +72,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         "gripper": protocol.gripper,
         "camera": protocol.camera,
         "workers": args.workers,
+        "backend": args.backend,
         "wall time (s)": round(summary.wall_time, 1),
     }
     report = write_report(summary.records, out, published=protocol.published or None, meta=meta)
@@ -119,6 +123,81 @@ def cmd_ci(args: argparse.Namespace) -> int:
         print("grasp success REGRESSED against the baseline", file=sys.stderr)
         return 1
     print("grasp success gate: OK")
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from grasp_sim.bench.sweep import load_sweep, run_sweep
+
+    sweep = load_sweep(args.file)
+    out = Path(args.out or f"results/sweeps/{sweep.name}")
+    print(f"sweep {sweep.name}: {len(sweep.cells)} cells into {out}")
+    text = run_sweep(
+        sweep,
+        out,
+        workers=args.workers,
+        backend=args.backend,
+        address=args.address,
+        resume=args.resume,
+        progress=not args.quiet,
+        figures=args.figures,
+        attempt_timeout=args.attempt_timeout or None,
+    )
+    print(text)
+    print(f"summary: {out / 'summary.md'} (.csv, .json); cells in {out / 'cells'}")
+    return 0
+
+
+def _protocol_of(records, override: str | None):
+    """The protocol a run was made with: ``override``, else its records' protocol name (a sweep cell or CI suite
+    name ``<protocol>.<...>`` falls back to ``<protocol>``)."""
+    from grasp_sim.bench.protocols import load_protocol
+    from grasp_sim.errors import UnknownNameError
+
+    if override:
+        return load_protocol(override)
+    names = sorted({r.protocol for r in records})
+    if len(names) != 1:
+        raise ValueError(f"the run holds several protocols {names}: name one with --protocol")
+    try:
+        return load_protocol(names[0])
+    except UnknownNameError:
+        return load_protocol(names[0].split(".", 1)[0])
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from grasp_sim.bench.compare import (
+        compare_runs,
+        compare_to_paper,
+        format_paper_comparison,
+        format_run_comparison,
+        load_run,
+    )
+
+    runs = [(name, load_run(name)) for name in ([args.run_a] + ([args.run_b] if args.run_b else []))]
+    texts, data = [], {}
+    if args.run_b:
+        (na, ra), (nb, rb) = runs
+        c = compare_runs(ra, rb, a_name=na, b_name=nb, alpha=args.alpha)
+        texts.append(format_run_comparison(c))
+        data["paired"] = c.to_dict()
+    if args.paper or not args.run_b:
+        for name, recs in runs:
+            protocol = _protocol_of(recs, args.protocol)
+            if not protocol.published:
+                texts.append(f"# {name} vs published\n\nprotocol {protocol.name!r} stores no published numbers")
+                continue
+            rows = compare_to_paper(recs, protocol.published, alpha=args.alpha)
+            texts.append(format_paper_comparison(rows, name, alpha=args.alpha))
+            data.setdefault("published", {})[name] = [r.to_dict() for r in rows]
+    text = "\n\n".join(texts)
+    print(text)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "compare.md").write_text(text + "\n")
+        (out / "compare.json").write_text(json.dumps(data, indent=1) + "\n")
+        print(f"written: {out / 'compare.md'}, {out / 'compare.json'}")
     return 0
 
 
@@ -173,6 +252,35 @@ def cmd_protocols(args: argparse.Namespace) -> int:
     return 0
 
 
+def _seconds(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds >= 0, got {s!r}") from None
+    if not (v >= 0 and v != float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds >= 0, got {s!r}")
+    return v
+
+
+def _add_backend_args(p: argparse.ArgumentParser, backend_default: str | None = "process") -> None:
+    from grasp_sim.bench.runner import BACKENDS, DEFAULT_ATTEMPT_TIMEOUT
+
+    p.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default=backend_default,
+        help="local process pool or Ray (default: " + (backend_default or "the sweep file's, else process") + ")",
+    )
+    p.add_argument("--address", default=None, help="Ray cluster address (ray backend; default: start a local one)")
+    p.add_argument(
+        "--attempt-timeout",
+        type=_seconds,
+        default=DEFAULT_ATTEMPT_TIMEOUT,
+        help="seconds the policy may take per attempt, then policy_timeout "
+        f"(0: no limit; default {DEFAULT_ATTEMPT_TIMEOUT:g})",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m grasp_sim", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
@@ -189,6 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.add_argument("--videos", type=_nonneg_int, default=0, help="rounds recorded as MP4 (side view) in OUT/videos")
     b.add_argument("--refine", action="store_true", help="refine the top-5 peaks on the depth image (reported as such)")
+    _add_backend_args(b)
     b.set_defaults(fn=cmd_bench)
 
     c = sub.add_parser("ci", help="run the CI suite and compare with the committed baseline")
@@ -204,6 +313,25 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--update-baseline", action="store_true")
     c.add_argument("--quiet", action="store_true")
     c.set_defaults(fn=cmd_ci)
+
+    sw = sub.add_parser("sweep", help="run a grid of policies x protocols x arm/gripper x noise (TOML file)")
+    sw.add_argument("file", help="sweep TOML file (see grasp_sim/bench/sweep.py)")
+    sw.add_argument("--out", default=None, help="results folder (default results/sweeps/<name>)")
+    sw.add_argument("--workers", type=_positive_int, default=None, help="default: the sweep file's, else 1")
+    sw.add_argument("--resume", action="store_true", help="continue the sweep in --out")
+    sw.add_argument("--figures", type=_nonneg_int, default=0)
+    sw.add_argument("--quiet", action="store_true")
+    _add_backend_args(sw, backend_default=None)
+    sw.set_defaults(fn=cmd_sweep)
+
+    cp = sub.add_parser("compare", help="paired comparison of two runs (McNemar), or a run against the paper")
+    cp.add_argument("run_a", help="run folder or results.jsonl (A, the reference)")
+    cp.add_argument("run_b", nargs="?", default=None, help="run folder or results.jsonl (B); omit: A vs paper")
+    cp.add_argument("--paper", action="store_true", help="also compare each run with its protocol's published numbers")
+    cp.add_argument("--protocol", default=None, help="the protocol whose published numbers to use")
+    cp.add_argument("--alpha", type=float, default=0.05, help="significance level (default 0.05)")
+    cp.add_argument("--out", default=None, help="write compare.md and compare.json here")
+    cp.set_defaults(fn=cmd_compare)
 
     e = sub.add_parser("export-scene", help="write a composed benchmark scene as standalone MJCF")
     e.add_argument("--protocol", required=True)

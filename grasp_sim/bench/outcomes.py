@@ -17,6 +17,7 @@ Failure reasons (:data:`FAILURE_REASONS`), exactly one per failed attempt:
 * ``multiple_objects``: more than one object was lifted.
 * ``unstable_sim``: NaN state or MuJoCo warnings during the attempt.
 * ``policy_error``: the policy raised; ``message`` holds the exception text (the traceback goes to the log).
+* ``policy_timeout``: the policy did not answer within the per-attempt time limit (``--attempt-timeout``).
 * ``worker_crash``: the worker process died on this attempt twice (it is re-run once first).
 """
 
@@ -35,6 +36,7 @@ FAILURE_REASONS: tuple[str, ...] = (
     "multiple_objects",
     "unstable_sim",
     "policy_error",
+    "policy_timeout",
     "worker_crash",
 )
 

@@ -10,11 +10,15 @@ each with one compiled model, one renderer, one IK solver, reused for every roun
 from __future__ import annotations
 
 import logging
+import math
 import os
+import signal
+import threading
 import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -28,6 +32,42 @@ from grasp_sim.bench.results import AttemptRecord, ResultsWriter, scan_results
 
 log = logging.getLogger("grasp_sim.bench")
 VERSION = "0.1.0"
+#: Where rounds run: ``process`` (local spawn pool, the default) or ``ray`` (see :mod:`grasp_sim.bench.ray_backend`).
+BACKENDS = ("process", "ray")
+#: Default per-attempt limit on the policy's prediction and planning, in seconds.
+DEFAULT_ATTEMPT_TIMEOUT = 120.0
+
+
+class _AttemptTimeout(BaseException):
+    """Raised by the alarm inside a policy that overran its time; a BaseException so ``except Exception`` in a
+    plug-in cannot swallow it."""
+
+
+@contextmanager
+def _time_limit(seconds: float | None):
+    """Interrupt the block after ``seconds`` (wall time) with :class:`_AttemptTimeout`.
+
+    Uses ``SIGALRM``, so it needs the main thread of a POSIX process (pool workers, Ray actors and the in-process
+    runner all run rounds there); elsewhere the block runs unlimited, with a warning in the log. Python code and
+    sleeps are interrupted; a C extension that never returns to Python is not (its round is then only ended by
+    killing the worker).
+    """
+    if not seconds or not hasattr(signal, "setitimer") or threading.current_thread() is not threading.main_thread():
+        if seconds:
+            log.warning("attempt timeout of %.3g s not enforced: not in the main thread of a POSIX process", seconds)
+        yield
+        return
+
+    def on_alarm(signum, frame):
+        raise _AttemptTimeout()
+
+    previous = signal.signal(signal.SIGALRM, on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, float(seconds))
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
 
 
 @dataclass(frozen=True)
@@ -40,6 +80,7 @@ class RoundTask:
     figure_dir: str | None = None  # save a figure of this round's first attempt here
     refine: bool = False  # grasp refinement on the depth image (reported separately)
     video_path: str | None = None  # write an MP4 of this round's motion here
+    attempt_timeout: float | None = None  # s: a policy that takes longer per attempt is cut off (policy_timeout)
 
 
 def round_seed(protocol_seed: int, round_index: int) -> int:
@@ -161,8 +202,16 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
         outcome: Outcome | None = None
         t0 = time.perf_counter()
         try:
-            output = policy.predict(obs)
-            planned = plan_from_output(output, obs, st["gripper"], sigma=policy.selection_sigma, refine=task.refine)
+            with _time_limit(task.attempt_timeout):
+                output = policy.predict(obs)
+                planned = plan_from_output(
+                    output, obs, st["gripper"], sigma=policy.selection_sigma, refine=task.refine
+                )
+        except _AttemptTimeout:
+            planned = None
+            outcome = Outcome.fail(
+                "policy_timeout", f"the policy did not answer within {task.attempt_timeout:g} s (--attempt-timeout)"
+            )
         except NoGraspError as e:
             outcome = Outcome.fail("no_grasp", str(e))
         except InvalidMapsError as e:
@@ -353,10 +402,26 @@ def run_protocol(
     figures: int = 4,
     refine: bool = False,
     videos: int = 0,
+    backend: str = "process",
+    address: str | None = None,
+    attempt_timeout: float | None = DEFAULT_ATTEMPT_TIMEOUT,
 ) -> RunSummary:
-    """Run every round of ``protocol`` not yet in ``out_dir/results.jsonl`` and return all its records."""
+    """Run every round of ``protocol`` not yet in ``out_dir/results.jsonl`` and return all its records.
+
+    backend: ``process`` (spawned local workers; in this process when ``workers == 1``) or ``ray`` (``workers``
+    Ray actors on the cluster at ``address``, a local one when None). attempt_timeout: seconds the policy may take
+    per attempt (None: unlimited).
+    """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    if backend not in BACKENDS:
+        from grasp_sim.errors import UnknownNameError
+
+        raise UnknownNameError("backend", backend, BACKENDS)
+    if address is not None and backend != "ray":
+        raise ValueError(f"--address is for the ray backend only (backend is {backend!r})")
+    if attempt_timeout is not None and not (attempt_timeout > 0 and math.isfinite(attempt_timeout)):
+        raise ValueError(f"attempt_timeout must be a positive number of seconds or None, got {attempt_timeout!r}")
     out_dir = Path(out_dir)
     path = out_dir / "results.jsonl"
     if path.exists() and not resume:
@@ -378,6 +443,7 @@ def run_protocol(
             str(fig_dir) if r < figures else None,
             refine,
             str(out_dir / "videos" / f"{protocol.name}_round{r:04d}.mp4") if r < videos else None,
+            attempt_timeout,
         )
         for r in _round_order(protocol)
         if r not in done_rounds
@@ -391,7 +457,11 @@ def run_protocol(
                 writer.write(AttemptRecord.from_dict(row))
             bar.update(1)
 
-        if workers == 1:
+        if backend == "ray":
+            from grasp_sim.bench.ray_backend import run_ray
+
+            run_ray(tasks, workers, sink, address=address)
+        elif workers == 1:
             _worker_init()
             for t in tasks:
                 sink(run_round(t))
@@ -456,4 +526,4 @@ def _progress(total: int, name: str, enabled: bool):
     return tqdm(total=total, desc=name, unit="round", dynamic_ncols=True)
 
 
-__all__ = ["RoundTask", "RunSummary", "round_seed", "run_protocol", "run_round"]
+__all__ = ["BACKENDS", "DEFAULT_ATTEMPT_TIMEOUT", "RoundTask", "RunSummary", "round_seed", "run_protocol", "run_round"]

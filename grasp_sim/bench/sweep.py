@@ -1,0 +1,342 @@
+"""Sweeps: a grid of policies × protocols × arm/gripper × camera noise, run into one results folder.
+
+A sweep file (TOML)::
+
+    name = "nets-vs-scenes"              # defaults to the file stem
+    policies = ["oracle", "heuristic"]   # required: any --policy value (network:<name>, module:factory, ...)
+    protocols = ["single", "clutter"]    # required: protocol names or .toml paths (relative to the sweep file)
+    robots = ["ur5/robotiq_2f85", "ur3/onrobot_rg2"]   # arm/gripper pairs; default: each protocol's own
+    noise = ["none", "realsense_d435"]   # depth-noise models; default: each protocol's own
+    refine = [false, true]               # or a single bool; default false
+    trials = 10                          # attempts per object (single) or rounds; default: each protocol's own
+    seed = 0                             # default: each protocol's own seed
+    workers = 2                          # defaults for the command line's --workers / --backend
+    backend = "process"
+
+Every combination is a *cell*, run as the protocol renamed to the cell's name, e.g.
+``clutter.heuristic.ur3-onrobot_rg2.noise-none.refine``, into ``OUT/cells/<cell>/`` (``results.jsonl`` and
+``report.md/.csv/.json`` as for ``bench``). Cells of one protocol share its seed, so any two of them attempt the
+same scenes and ``python -m grasp_sim compare OUT/cells/<a> OUT/cells/<b>`` is a paired comparison.
+
+Resuming: ``OUT/sweep.json`` records the grid; running the same file into the same folder again (``--resume``)
+skips finished rounds of every cell and runs the rest. A different grid in that folder is refused, naming the
+difference. The summary table across the grid (``OUT/summary.md``, ``.csv``, ``.json``) is rewritten after every
+cell.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from grasp_sim.bench.protocols import Protocol, load_protocol
+from grasp_sim.bench.report import per_scene_table, write_report
+from grasp_sim.bench.results import AttemptRecord, scan_results
+from grasp_sim.bench.runner import BACKENDS, DEFAULT_ATTEMPT_TIMEOUT
+from grasp_sim.bench.stats import wilson_interval
+from grasp_sim.errors import SceneFileError, UnknownNameError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+_KEYS = {"name", "policies", "protocols", "robots", "noise", "refine", "trials", "seed", "workers", "backend"}
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One combination of the grid."""
+
+    name: str
+    protocol: Protocol
+    policy: str
+    refine: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        p = self.protocol
+        return {
+            "cell": self.name,
+            "protocol": p.name,
+            "policy": self.policy,
+            "arm": p.arm,
+            "gripper": p.gripper,
+            "noise": p.noise or f"{p.camera} preset",
+            "refine": self.refine,
+            "seed": p.seed,
+        }
+
+
+@dataclass(frozen=True)
+class Sweep:
+    name: str
+    cells: tuple[Cell, ...]
+    workers: int = 1
+    backend: str = "process"
+    path: Path | None = None
+
+    def grid(self) -> list[dict[str, Any]]:
+        return [c.to_dict() for c in self.cells]
+
+
+def _tag(s: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in s)
+
+
+def _str_list(data: dict, key: str, where: str, required: bool) -> list[str] | None:
+    if key not in data:
+        if required:
+            raise SceneFileError(f"{where}: '{key}' is required (a list of names)")
+        return None
+    v = data[key]
+    if isinstance(v, str):
+        v = [v]
+    if not isinstance(v, list) or not v or not all(isinstance(x, str) and x for x in v):
+        raise SceneFileError(f"{where}: '{key}' must be a non-empty list of names, got {v!r}")
+    if len(set(v)) != len(v):
+        raise SceneFileError(f"{where}: '{key}' lists a name twice: {v}")
+    return v
+
+
+def parse_sweep(data: dict[str, Any], path: Path | None = None) -> Sweep:
+    """A sweep from its TOML table (see the module docstring); every name is checked before anything runs."""
+    from grasp_sim.policies import POLICIES
+    from grasp_sim.world.grippers import get_gripper
+    from grasp_sim.world.noise import NOISE_MODELS
+    from grasp_sim.world.robots import get_arm
+
+    where = str(path) if path else "<sweep>"
+    unknown = sorted(set(data) - _KEYS)
+    if unknown:
+        raise SceneFileError(f"{where}: unknown keys {unknown}; valid keys: {sorted(_KEYS)}")
+    policies = _str_list(data, "policies", where, True)
+    for pol in policies:
+        if ":" not in pol and pol not in POLICIES:
+            raise UnknownNameError("policy", pol, [*POLICIES, "network:<name>", "<module>:<factory>"])
+    names = _str_list(data, "protocols", where, True)
+    protocols = []
+    for n in names:
+        ref = (path.parent / n) if (path is not None and n.endswith(".toml")) else n
+        protocols.append(load_protocol(ref))
+    robots = _str_list(data, "robots", where, False)
+    pairs: list[tuple[str, str] | None] = [None]
+    if robots is not None:
+        pairs = []
+        for r in robots:
+            if r.count("/") != 1:
+                raise SceneFileError(f"{where}: 'robots' entries are 'arm/gripper', got {r!r}")
+            arm, gripper = r.split("/")
+            try:
+                pairs.append((get_arm(arm).name, get_gripper(gripper).name))
+            except KeyError as e:
+                raise SceneFileError(f"{where}: 'robots' entry {r!r}: {e}") from None
+    noises: list[str | None] = [None]
+    if "noise" in data:
+        noises = list(_str_list(data, "noise", where, False) or [])
+        for n in noises:
+            if n not in NOISE_MODELS:
+                raise UnknownNameError("noise model", n, NOISE_MODELS.keys())
+    refine = data.get("refine", False)
+    refines = refine if isinstance(refine, list) else [refine]
+    if not refines or not all(isinstance(x, bool) for x in refines) or len(set(refines)) != len(refines):
+        raise SceneFileError(f"{where}: 'refine' must be true, false or a list of distinct bools, got {refine!r}")
+    for key, minimum in (("trials", 1), ("seed", 0), ("workers", 1)):
+        v = data.get(key)
+        if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < minimum):
+            raise SceneFileError(f"{where}: '{key}' must be an integer >= {minimum}, got {v!r}")
+    backend = data.get("backend", "process")
+    if backend not in BACKENDS:
+        raise UnknownNameError("backend", backend, BACKENDS)
+
+    cells = []
+    for proto, policy, pair, noise, ref in itertools.product(protocols, policies, pairs, noises, refines):
+        p = proto.with_counts(data.get("trials"))
+        if data.get("seed") is not None:
+            p = replace(p, seed=data["seed"])
+        parts = [proto.name, _tag(policy)]
+        if pair is not None:
+            p = replace(p, arm=pair[0], gripper=pair[1])
+            parts.append(f"{pair[0]}-{pair[1]}")
+        if noise is not None:
+            p = replace(p, noise=noise)
+            parts.append(f"noise-{noise}")
+        if ref:
+            parts.append("refine")
+        name = ".".join(parts)
+        cells.append(Cell(name, replace(p, name=name), policy, ref))
+    return Sweep(
+        name=str(data.get("name", path.stem if path else "sweep")),
+        cells=tuple(cells),
+        workers=int(data.get("workers", 1)),
+        backend=backend,
+        path=path,
+    )
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
+        raise SceneFileError(f"{p}: cannot read sweep file: {e}") from None
+    return parse_sweep(data, p)
+
+
+# ------------------------------------------------------------------------------------------------ summary
+SUMMARY_COLUMNS = (
+    "cell",
+    "policy",
+    "protocol",
+    "arm",
+    "gripper",
+    "noise",
+    "refine",
+    "attempts",
+    "successes",
+    "rate",
+    "ci_low",
+    "ci_high",
+    "executed_rate",
+    "declutter_rate",
+    "status",
+)
+
+
+def summary_rows(sweep: Sweep, out: Path) -> list[dict[str, Any]]:
+    """One row per cell from what is on disk now (a cell not run yet shows ``status = "not run"``)."""
+    rows = []
+    for cell in sweep.cells:
+        path = out / "cells" / cell.name / "results.jsonl"
+        records: list[AttemptRecord] = scan_results(path, warn=False).records if path.exists() else []
+        d = cell.to_dict()
+        d["protocol"] = cell.name.split(".", 1)[0]
+        s = sum(r.success for r in records)
+        n = len(records)
+        lo, hi = wilson_interval(s, n)
+        scene = per_scene_table(records)[0] if records else None
+        done_rounds = {r.round for r in records if r.round_done}
+        total = cell.protocol.n_rounds
+        if not records:
+            status = "not run"
+        else:
+            status = "done" if len(done_rounds) >= total else f"{len(done_rounds)}/{total} rounds"
+        d.update(
+            attempts=n,
+            successes=s,
+            rate=s / n if n else None,
+            ci_low=lo,
+            ci_high=hi,
+            executed_rate=scene.executed_rate if scene else None,
+            declutter_rate=scene.declutter_rate if scene else None,
+            status=status,
+        )
+        rows.append(d)
+    return rows
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.1f}%"
+
+
+def render_summary(sweep: Sweep, rows: list[dict[str, Any]]) -> str:
+    lines = [
+        f"# Sweep {sweep.name}: {len(rows)} cells",
+        "",
+        "| Cell | Policy | Protocol | Arm / gripper | Noise | Refine | Grasp success | 95% CI | Executed | "
+        "Declutter | Status |",
+        "|---|---|---|---|---|---|---:|---:|---:|---:|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['cell']} | {r['policy']} | {r['protocol']} | {r['arm']} / {r['gripper']} | {r['noise']} | "
+            f"{'on' if r['refine'] else 'off'} | {r['successes']}/{r['attempts']} = {_pct(r['rate'])} | "
+            f"{_pct(r['ci_low'])}–{_pct(r['ci_high'])} | {_pct(r['executed_rate'])} | "
+            f"{_pct(r['declutter_rate'])} | {r['status']} |"
+        )
+    return "\n".join(lines)
+
+
+def write_summary(sweep: Sweep, out: Path) -> str:
+    rows = summary_rows(sweep, out)
+    text = render_summary(sweep, rows)
+    (out / "summary.md").write_text(text + "\n")
+    (out / "summary.json").write_text(json.dumps({"sweep": sweep.name, "cells": rows}, indent=1) + "\n")
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(SUMMARY_COLUMNS), extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    (out / "summary.csv").write_text(buf.getvalue())
+    return text
+
+
+# ------------------------------------------------------------------------------------------------ running
+def _check_manifest(sweep: Sweep, out: Path, resume: bool) -> None:
+    manifest = out / "sweep.json"
+    grid = sweep.grid()
+    if manifest.exists():
+        if not resume:
+            raise FileExistsError(f"{manifest} exists: pass --resume to continue that sweep, or choose another --out")
+        try:
+            old = json.loads(manifest.read_text())["grid"]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise SceneFileError(f"{manifest}: unreadable sweep manifest ({e})") from None
+        if old != grid:
+            old_names = {c.get("cell") for c in old if isinstance(c, dict)}
+            new_names = {c["cell"] for c in grid}
+            diff = sorted(new_names ^ old_names)
+            detail = f"cells only in one of them: {diff[:6]}" if diff else "the same cells with other settings"
+            raise SceneFileError(
+                f"{out} holds a different sweep ({detail}); use another --out, or the same sweep file to resume"
+            )
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        manifest.write_text(json.dumps({"sweep": sweep.name, "grid": grid}, indent=1) + "\n")
+
+
+def run_sweep(
+    sweep: Sweep,
+    out: Path,
+    *,
+    workers: int | None = None,
+    backend: str | None = None,
+    address: str | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    figures: int = 0,
+    attempt_timeout: float | None = DEFAULT_ATTEMPT_TIMEOUT,
+) -> str:
+    """Run every cell not yet finished; returns the summary table (Markdown)."""
+    from grasp_sim.bench.runner import run_protocol
+
+    out = Path(out)
+    _check_manifest(sweep, out, resume)
+    for i, cell in enumerate(sweep.cells, start=1):
+        d = out / "cells" / cell.name
+        if progress:
+            print(f"[{i}/{len(sweep.cells)}] {cell.name}", flush=True)
+        summary = run_protocol(
+            cell.protocol,
+            cell.policy,
+            d,
+            workers=workers or sweep.workers,
+            resume=True,
+            progress=progress,
+            figures=figures,
+            refine=cell.refine,
+            backend=backend or sweep.backend,
+            address=address,
+            attempt_timeout=attempt_timeout,
+        )
+        meta = {**cell.to_dict(), "sweep": sweep.name}
+        write_report(summary.records, d, published=cell.protocol.published or None, meta=meta)
+        write_summary(sweep, out)
+    return write_summary(sweep, out)
+
+
+__all__ = ["Cell", "Sweep", "load_sweep", "parse_sweep", "render_summary", "run_sweep", "summary_rows"]
