@@ -15,7 +15,7 @@ setup:
 	.venv/bin/pip install --upgrade pip
 	# torch is pinned to the CPU build that installs here; an unpinned torch pulls a multi-GB CUDA build.
 	.venv/bin/pip install torch==2.13.0
-	.venv/bin/pip install -e '.[test,dev]'
+	.venv/bin/pip install -e '.[test,dev,ray]'
 
 test:
 	$(PY) -m pytest -q

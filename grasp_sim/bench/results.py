@@ -316,7 +316,8 @@ class ResultsWriter:
         self.path = Path(path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "ab")  # noqa: SIM115 - closed in close()
+            # unbuffered: a failed write can be undone exactly (see write), nothing lingers in a buffer
+            self._file = open(self.path, "ab", buffering=0)  # noqa: SIM115 - closed in close()
         except OSError as e:
             raise ResultsFileError(
                 f"cannot write results file {self.path}: {e.strerror or e} "
@@ -365,10 +366,29 @@ class ResultsWriter:
                 stacklevel=2,
             )
             return False
-        self._file.write(line.encode("utf-8") + b"\n")
-        self._flush()
+        self._append(line.encode("utf-8") + b"\n")
         self._keys.add(key)
         return True
+
+    def _append(self, data: bytes) -> None:
+        """Write one whole line or nothing: a failed write (disk full, file too large, I/O error) is cut back
+        to the last complete line and raised as :class:`ResultsFileError`; the records before it stay intact."""
+        fd = self._file.fileno()
+        start = os.lseek(fd, 0, os.SEEK_END)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view) :]
+            os.fsync(fd)
+        except OSError as e:
+            try:
+                os.ftruncate(fd, start)
+            except OSError:  # pragma: no cover - a partial line is dropped by the next reader anyway
+                pass
+            raise ResultsFileError(
+                f"cannot append to results file {self.path}: {e.strerror or e}; the {len(self._keys)} "
+                "attempt(s) recorded before are intact — free space (or fix the device) and rerun with --resume"
+            ) from None
 
     def write_all(self, records: Iterable[AttemptRecord | Mapping[str, Any]]) -> int:
         """Write several records; returns how many were new."""
