@@ -89,7 +89,7 @@ def main() -> int:
     records: list[AttemptRecord] = []
     t0 = time.perf_counter()
     next_round = 0
-    print(f"soak: {args.protocol} with {args.policy}, {args.workers} workers, until {args.attempts} attempts", flush=True)
+    print(f"soak: {args.protocol}, {args.policy}, {args.workers} workers, until {args.attempts} attempts", flush=True)
     with (
         ResultsWriter(path) as writer,
         ProcessPoolExecutor(args.workers, mp_context=get_context("spawn"), initializer=_worker_init) as ex,
