@@ -6,9 +6,10 @@ WORKERS ?= 2
 SEED    ?= 0
 TRIALS  ?=
 OUT     ?= results
+SWEEP   ?= baselines
 export MUJOCO_GL ?= egl
 
-.PHONY: setup test bench bench-ci baseline assets lint speed
+.PHONY: setup test bench bench-ci baseline assets lint speed sweep soak
 
 setup:
 	python3 -m venv .venv
@@ -23,6 +24,12 @@ test:
 bench:
 	$(PY) -m grasp_sim bench --protocol $(SCENE) --policy $(POLICY) --workers $(WORKERS) --seed $(SEED) \
 		--out $(OUT)/$(SCENE)-$(POLICY) $(if $(TRIALS),--trials $(TRIALS),)
+
+sweep:
+	$(PY) -m grasp_sim sweep benchmarks/sweeps/$(SWEEP).toml --workers $(WORKERS) --out $(OUT)/sweeps/$(SWEEP) --resume
+
+soak:
+	$(PY) benchmarks/soak.py --workers $(WORKERS) --out $(OUT)/soak
 
 bench-ci:
 	$(PY) -m grasp_sim ci --baseline benchmarks/baselines/ci.json --workers $(WORKERS) --out $(OUT)/ci

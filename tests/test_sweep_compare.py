@@ -186,3 +186,12 @@ def test_a_sweep_runs_into_one_folder_resumes_and_compares(tmp_path, capsys):
     assert main(["compare", str(out / "cells" / "tiny.oracle"), str(out / "cells" / "tiny.heuristic")]) == 0
     printed = capsys.readouterr().out
     assert "Paired first attempts of identical scenes: 4 (only in A: 0, only in B: 0, mismatched: 0)" in printed
+
+
+def test_the_shipped_sweep_files_parse():
+    from pathlib import Path
+
+    files = sorted((Path(__file__).resolve().parents[1] / "benchmarks" / "sweeps").glob("*.toml"))
+    assert files
+    for f in files:
+        assert load_sweep(f).cells, f

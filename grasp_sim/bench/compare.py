@@ -195,6 +195,12 @@ def compare_runs(
             mismatched += 1
             continue
         pairs.append((ra, rb))
+    arms = {(ra.scene.get("arm"), rb.scene.get("arm")) for ra, rb in pairs}
+    if any(x != y for x, y in arms):
+        notes.append(
+            "the runs use different arms: each scene is drawn in its arm's workspace, so pairs share seed and "
+            "objects but not the exact poses"
+        )
     if mismatched:
         notes.append(f"{mismatched} round(s) had a different seed or different objects in the two runs: left out")
     if not pairs:
