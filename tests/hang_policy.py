@@ -26,3 +26,26 @@ class HangOnSome(Policy):
 
 def factory() -> Policy:
     return HangOnSome()
+
+
+class HangMasked(Policy):
+    """Masks SIGALRM, then blocks: the alarm cannot interrupt it, only the worker's hang watchdog can."""
+
+    name = "hang_masked"
+    uses_ground_truth = True
+
+    def __init__(self) -> None:
+        self.oracle = make_policy("oracle")
+
+    def predict(self, obs: Observation):
+        import signal
+
+        w = obs.world
+        if "soda_can" in {w.sm.object_names[i] for i in w.active_indices()}:
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})
+            time.sleep(3600)
+        return self.oracle.predict(obs)
+
+
+def masked() -> Policy:
+    return HangMasked()

@@ -151,3 +151,16 @@ def test_a_hanging_policy_is_cut_off_and_the_run_goes_on(tmp_path):
 def test_the_attempt_timeout_must_be_positive(tmp_path):
     with pytest.raises(ValueError, match="attempt_timeout"):
         run_protocol(parse_protocol(dict(SMALL)), "oracle", tmp_path, attempt_timeout=-1.0, progress=False)
+
+
+def test_a_policy_that_blocks_the_alarm_is_ended_by_the_worker_watchdog(tmp_path):
+    """Signals masked: the worker ends itself after 1.5 x timeout + 2 s; the round is retried once, then recorded
+    as worker_crash, and the other rounds finish."""
+    pr = parse_protocol({"name": "masked", "scene": "single", "objects": ["box", "soda_can"], "attempts_per_object": 1})
+    t0 = time.perf_counter()
+    s = run_protocol(
+        pr, "hang_policy:masked", tmp_path / "m", workers=2, progress=False, figures=0, attempt_timeout=1.0
+    )
+    by_obj = {r.round: r.outcome for r in s.records}
+    assert by_obj[0].success and by_obj[1].reason == "worker_crash", by_obj
+    assert time.perf_counter() - t0 < 90

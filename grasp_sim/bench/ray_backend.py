@@ -49,9 +49,10 @@ class _RoundWorker:
     """The body of one Ray actor: a worker process that runs rounds (its state is cached between rounds)."""
 
     def __init__(self) -> None:
-        from grasp_sim.bench.runner import _worker_init
+        from grasp_sim.bench.runner import _start_hang_watchdog, _worker_init
 
         _worker_init()
+        _start_hang_watchdog()
 
     def run(self, task) -> list[dict[str, Any]]:
         from grasp_sim.bench.runner import run_round

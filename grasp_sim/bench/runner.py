@@ -63,11 +63,35 @@ def _time_limit(seconds: float | None):
 
     previous = signal.signal(signal.SIGALRM, on_alarm)
     signal.setitimer(signal.ITIMER_REAL, float(seconds))
+    _HARD_DEADLINE[0] = time.monotonic() + HARD_KILL_FACTOR * float(seconds) + HARD_KILL_GRACE
     try:
         yield
     finally:
+        _HARD_DEADLINE[0] = None
         signal.setitimer(signal.ITIMER_REAL, 0.0)
         signal.signal(signal.SIGALRM, previous)
+
+
+#: A worker whose policy is still running ``HARD_KILL_FACTOR * timeout + HARD_KILL_GRACE`` s after it started (the
+#: alarm did not get through: signals masked, or native code waiting) ends itself; its round is then re-run once
+#: and recorded as ``worker_crash``, like any dead worker's.
+HARD_KILL_FACTOR = 1.5
+HARD_KILL_GRACE = 2.0
+_HARD_DEADLINE: list[float | None] = [None]
+
+
+def _start_hang_watchdog(period: float = 0.25) -> None:
+    """Watchdog thread of a worker process (never of the driver): exit when a policy overran its hard deadline."""
+
+    def watch() -> None:
+        while True:
+            time.sleep(period)
+            deadline = _HARD_DEADLINE[0]
+            if deadline is not None and time.monotonic() > deadline:
+                log.error("a policy ignored its attempt timeout; ending worker process %d", os.getpid())
+                os._exit(70)
+
+    threading.Thread(target=watch, name="grasp_sim-hang-watch", daemon=True).start()
 
 
 @dataclass(frozen=True)
@@ -344,6 +368,7 @@ def _worker_init() -> None:
 
     if multiprocessing.parent_process() is not None:
         _exit_with_parent(os.getppid())
+        _start_hang_watchdog()
     try:
         import torch
 
