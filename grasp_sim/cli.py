@@ -201,6 +201,69 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _mix(s: str) -> dict[str, float]:
+    try:
+        out = {k.strip(): float(v) for k, v in (part.split("=") for part in s.split(","))}
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected TYPE=WEIGHT,... (e.g. single=0.4,multi=0.3,clutter=0.3), got {s!r}"
+        ) from None
+    return out
+
+
+def cmd_dataset(args: argparse.Namespace) -> int:
+    from grasp_sim.data.generate import GenerateConfig, generate_dataset
+
+    cfg = GenerateConfig(
+        scenes=args.scenes, seed=args.seed, arm=args.arm, gripper=args.gripper, camera=args.camera,
+        mix=args.mix, verify=args.verify,
+    )
+    s = generate_dataset(cfg, args.out, workers=args.workers, resume=args.resume, progress=not args.quiet)
+    run = s["this_run"]
+    prec = s["label_precision"]
+    print(
+        f"{s['samples']} samples in {args.out} ({run['images']} this run, {run['images_per_s'] or 0:.2f} images/s "
+        f"with {run['workers']} workers); {s['labels']} labels ({s['labels_per_image']:.1f} per image); label "
+        f"precision {s['verified_lifted']}/{s['verified']}" + (f" = {100 * prec:.1f}%" if prec is not None else "")
+    )
+    print(f"split: {s['split']}; held-out objects: {s['held_out_objects']}")
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from grasp_sim.data.train import TrainConfig, train
+
+    cfg = TrainConfig(
+        network=args.network, data=args.data, out=args.out or f"models/{args.network}", epochs=args.epochs,
+        batch_size=args.batch_size, lr=args.lr, input_size=args.input_size,
+        arch_kwargs=tuple(sorted(json.loads(args.arch_kwargs).items())) if args.arch_kwargs else (),
+        encoding=args.encoding, depth=args.depth, seed=args.seed, max_train=args.max_train, device=args.device,
+        threads=args.threads,
+    )
+    r = train(cfg, resume=args.resume, progress=not args.quiet)
+    print(f"best validation top-1 {100 * r['best_top1']:.1f}%; weights: {r['weights']} (+ manifest .json)")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from grasp_sim.data.train import evaluate_checkpoint
+
+    r = evaluate_checkpoint(args.network, args.data, split=args.split, k=args.top_k, depth=args.depth)
+    print(f"rectangle metric (angle within 30 deg mod pi and IoU > 0.25), {args.split} split of {args.data}:")
+    for scheme in ("image_wise", "object_wise"):
+        a = r[scheme]
+        if a is None or not a["images"]:
+            print(f"  {scheme:12s} no images")
+            continue
+        print(
+            f"  {scheme:12s} top-1 {a['top1_correct']}/{a['images']} = {100 * a['top1']:.1f}%   "
+            f"top-{a['k']} {a['topk_correct']}/{a['images']} = {100 * a['topk']:.1f}%"
+        )
+    if args.json:
+        Path(args.json).write_text(json.dumps(r, indent=1) + "\n")
+    return 0
+
+
 def cmd_export_scene(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -332,6 +395,48 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--alpha", type=float, default=0.05, help="significance level (default 0.05)")
     cp.add_argument("--out", default=None, help="write compare.md and compare.json here")
     cp.set_defaults(fn=cmd_compare)
+
+    ds = sub.add_parser("dataset", help="generate a Jacquard-layout dataset from seeded scenes (labels + checks)")
+    ds.add_argument("--scenes", type=_positive_int, required=True)
+    ds.add_argument("--out", required=True)
+    ds.add_argument("--seed", type=_nonneg_int, default=0)
+    ds.add_argument("--workers", type=_positive_int, default=1)
+    ds.add_argument("--verify", type=float, default=0.05, help="share of labels executed in simulation")
+    ds.add_argument("--mix", type=_mix, default={"single": 0.4, "multi": 0.3, "clutter": 0.3})
+    ds.add_argument("--arm", default="ur5")
+    ds.add_argument("--gripper", default="robotiq_2f85")
+    ds.add_argument("--camera", default="realsense_d435")
+    ds.add_argument("--resume", action="store_true")
+    ds.add_argument("--quiet", action="store_true")
+    ds.set_defaults(fn=cmd_dataset)
+
+    tr = sub.add_parser("train", help="train a network on a generated dataset (resumable checkpoints)")
+    tr.add_argument("--network", required=True, help="registered network name (see 'networks')")
+    tr.add_argument("--data", required=True, help="dataset folder (python -m grasp_sim dataset)")
+    tr.add_argument("--out", default=None, help="default models/<network>")
+    tr.add_argument("--epochs", type=_positive_int, default=10)
+    tr.add_argument("--batch-size", type=_positive_int, default=8)
+    tr.add_argument("--lr", type=float, default=1e-3)
+    tr.add_argument("--input-size", type=_positive_int, default=None)
+    tr.add_argument("--arch-kwargs", default=None, help='JSON, e.g. \'{"channel_size": 16}\'')
+    tr.add_argument("--encoding", choices=("binary", "gaussian"), default=None, help="default: the paper's")
+    tr.add_argument("--depth", choices=("perfect", "stereo"), default="stereo")
+    tr.add_argument("--seed", type=_nonneg_int, default=0)
+    tr.add_argument("--max-train", type=_positive_int, default=None)
+    tr.add_argument("--device", default="auto")
+    tr.add_argument("--threads", type=_positive_int, default=None)
+    tr.add_argument("--resume", action="store_true")
+    tr.add_argument("--quiet", action="store_true")
+    tr.set_defaults(fn=cmd_train)
+
+    ev = sub.add_parser("evaluate", help="rectangle metric of a checkpoint on a dataset's test splits")
+    ev.add_argument("--network", required=True, help="checkpoint (.pt with its .json manifest)")
+    ev.add_argument("--data", required=True)
+    ev.add_argument("--split", choices=("train", "val", "test"), default="test")
+    ev.add_argument("--top-k", type=_positive_int, default=5)
+    ev.add_argument("--depth", choices=("perfect", "stereo"), default="stereo")
+    ev.add_argument("--json", default=None, help="also write the numbers here")
+    ev.set_defaults(fn=cmd_evaluate)
 
     e = sub.add_parser("export-scene", help="write a composed benchmark scene as standalone MJCF")
     e.add_argument("--protocol", required=True)

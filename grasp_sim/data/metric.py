@@ -1,0 +1,199 @@
+"""The rectangle metric of the planar-grasp literature (Jiang et al. 2011; used by GG-CNN and GR-ConvNet).
+
+A predicted rectangle is *correct* when, for at least one ground-truth rectangle of the image, both hold:
+
+* the angle difference, modulo π (a parallel-jaw grasp is symmetric), is at most 30° (``angle_threshold``,
+  inclusive), and
+* the Jaccard index (IoU) of the two rectangles exceeds 0.25 (``iou_threshold``, strict).
+
+Both conditions are tested against the *same* ground-truth rectangle. Rectangles are rows
+``(u, v, theta, width, length)`` in pixels and radians, as in :mod:`grasp_sim.networks.labels`. The IoU is the
+exact area of the polygons (convex polygon clipping, Sutherland–Hodgman), not a raster count as in the
+reference implementations, which round corners to pixels.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from grasp_sim.networks.labels import rectangle_corners
+
+#: 30°, the angle tolerance of the rectangle metric (radians).
+ANGLE_THRESHOLD = math.pi / 6
+#: The IoU a correct rectangle must exceed.
+IOU_THRESHOLD = 0.25
+
+
+def _rows(grasps: ArrayLike) -> NDArray[np.float64]:
+    g = np.asarray(grasps, dtype=float)
+    if g.size == 0:
+        return np.zeros((0, 5))
+    g = np.atleast_2d(g)
+    if g.ndim != 2 or g.shape[1] != 5:
+        raise ValueError(f"rectangles must be (N, 5) rows of (u, v, theta, width, length), got shape {g.shape}")
+    return g
+
+
+def _row(rect: ArrayLike) -> NDArray[np.float64]:
+    r = np.asarray(rect, dtype=float).reshape(-1)
+    if r.shape != (5,):
+        raise ValueError(f"a rectangle is one row (u, v, theta, width, length), got shape {np.shape(rect)}")
+    return r
+
+
+def polygon_area(poly: ArrayLike) -> float:
+    """Signed area (shoelace) of a polygon (n, 2); positive when its vertices turn from +x towards +y."""
+    p = np.asarray(poly, dtype=float)
+    if len(p) < 3:
+        return 0.0
+    x, y = p[:, 0], p[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def _positive(poly: NDArray[np.float64]) -> NDArray[np.float64]:
+    return poly if polygon_area(poly) >= 0 else poly[::-1]
+
+
+def clip_convex(subject: ArrayLike, clip: ArrayLike) -> NDArray[np.float64]:
+    """Intersection of two convex polygons (n, 2) and (m, 2), either winding, as a polygon (k, 2) (k may be 0).
+
+    Sutherland–Hodgman: the subject is clipped by each edge of ``clip`` in turn.
+    """
+    out = _positive(np.asarray(subject, dtype=float))
+    c = _positive(np.asarray(clip, dtype=float))
+    for i in range(len(c)):
+        if len(out) == 0:
+            break
+        a, b = c[i], c[(i + 1) % len(c)]
+        edge = b - a
+        # side > 0: left of the edge, i.e. inside for a positively wound clip polygon
+        side = edge[0] * (out[:, 1] - a[1]) - edge[1] * (out[:, 0] - a[0])
+        pts: list[NDArray[np.float64]] = []
+        n = len(out)
+        for j in range(n):
+            p, q = out[j], out[(j + 1) % n]
+            sp, sq = side[j], side[(j + 1) % n]
+            if sp >= 0:
+                pts.append(p)
+            if (sp >= 0) != (sq >= 0):
+                t = sp / (sp - sq)
+                pts.append(p + t * (q - p))
+        out = np.array(pts) if pts else np.zeros((0, 2))
+    return out
+
+
+def rect_iou(a: ArrayLike, b: ArrayLike) -> float:
+    """Exact Jaccard index (intersection area / union area) of two rectangles ``(u, v, theta, width, length)``."""
+    ra, rb = _row(a), _row(b)
+    area_a = abs(ra[3] * ra[4])
+    area_b = abs(rb[3] * rb[4])
+    # cheap rejection: centres farther apart than the sum of the half-diagonals
+    reach = 0.5 * (math.hypot(ra[3], ra[4]) + math.hypot(rb[3], rb[4]))
+    if math.hypot(ra[0] - rb[0], ra[1] - rb[1]) >= reach:
+        return 0.0
+    inter = abs(polygon_area(clip_convex(rectangle_corners(*ra), rectangle_corners(*rb))))
+    union = area_a + area_b - inter
+    if union <= 0:
+        return 0.0
+    return float(min(max(inter / union, 0.0), 1.0))
+
+
+def angle_diff(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64] | float:
+    """Difference of two grasp angles (radians) modulo π, in [0, π/2]; broadcasts over arrays."""
+    d = np.abs((np.asarray(a, dtype=float) - np.asarray(b, dtype=float) + math.pi / 2) % math.pi - math.pi / 2)
+    return float(d) if d.ndim == 0 else d
+
+
+def is_correct(
+    pred: ArrayLike,
+    gts: ArrayLike,
+    *,
+    angle_threshold: float = ANGLE_THRESHOLD,
+    iou_threshold: float = IOU_THRESHOLD,
+) -> bool:
+    """Whether one predicted rectangle matches some ground truth (angle ≤ threshold and IoU > threshold)."""
+    p = _row(pred)
+    for g in _rows(gts):
+        if angle_diff(p[2], g[2]) <= angle_threshold + 1e-12 and rect_iou(p, g) > iou_threshold:
+            return True
+    return False
+
+
+def top_k_correct(
+    preds_sorted: ArrayLike,
+    gts: ArrayLike,
+    k: int,
+    *,
+    angle_threshold: float = ANGLE_THRESHOLD,
+    iou_threshold: float = IOU_THRESHOLD,
+) -> bool:
+    """Whether any of the first ``k`` predictions (sorted best first, (N, 5)) is correct."""
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    return any(
+        is_correct(p, gts, angle_threshold=angle_threshold, iou_threshold=iou_threshold)
+        for p in _rows(preds_sorted)[:k]
+    )
+
+
+@dataclass(frozen=True)
+class RectangleMetricSummary:
+    """Rectangle-metric accuracy over a set of images.
+
+    images: images scored (those with at least one ground-truth rectangle); no_ground_truth: images left out
+    because they had none; no_prediction: scored images with no predicted rectangle (counted as wrong);
+    top1_correct / topk_correct: images whose best / any of the best ``k`` predictions is correct.
+    """
+
+    images: int
+    top1_correct: int
+    topk_correct: int
+    k: int
+    no_prediction: int = 0
+    no_ground_truth: int = 0
+
+    @property
+    def top1_accuracy(self) -> float:
+        return self.top1_correct / self.images if self.images else float("nan")
+
+    @property
+    def topk_accuracy(self) -> float:
+        return self.topk_correct / self.images if self.images else float("nan")
+
+    def __str__(self) -> str:
+        return (
+            f"rectangle metric: top-1 {self.top1_correct}/{self.images} ({100 * self.top1_accuracy:.1f}%), "
+            f"top-{self.k} {self.topk_correct}/{self.images} ({100 * self.topk_accuracy:.1f}%)"
+        )
+
+
+def evaluate(
+    samples_predictions: Iterable[tuple[ArrayLike, ArrayLike]],
+    *,
+    k: int = 5,
+    angle_threshold: float = ANGLE_THRESHOLD,
+    iou_threshold: float = IOU_THRESHOLD,
+) -> RectangleMetricSummary:
+    """Score ``(preds_sorted, gts)`` pairs, one per image: predictions (N, 5) best first, ground truth (M, 5)."""
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    images = top1 = topk = no_pred = no_gt = 0
+    for preds, gts in samples_predictions:
+        g = _rows(gts)
+        if len(g) == 0:
+            no_gt += 1
+            continue
+        p = _rows(preds)
+        images += 1
+        if len(p) == 0:
+            no_pred += 1
+            continue
+        ok = [is_correct(r, g, angle_threshold=angle_threshold, iou_threshold=iou_threshold) for r in p[:k]]
+        top1 += bool(ok[0])
+        topk += any(ok)
+    return RectangleMetricSummary(images, top1, topk, k, no_pred, no_gt)

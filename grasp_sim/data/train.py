@@ -1,0 +1,397 @@
+"""Training and offline evaluation of the grasp networks on a dataset (ours, Jacquard or Cornell).
+
+``python -m grasp_sim train --network NAME --data DIR`` (``make train NETWORK=NAME``): Adam (lr 1e-3), batch 8,
+Smooth L1 over the four maps (MSE for LRCNN, as its paper), the label encoding of each network's paper (Gaussian
+for ``efficient_grasp`` and ``improved_gcnn``, GG-CNN's centre-third binary for the others), seeded, a progress
+bar, validation each epoch (loss and rectangle accuracy), resumable checkpoints. CPU by default, CUDA when present.
+
+The network's view in training is the view it gets in the benchmark: a square window of ``view_px`` source pixels
+(default: the workspace crop of :class:`~grasp_sim.policies.network.NetworkPolicy`, 406 px at 1.13 mm/px for the
+UR5) resized to the input size, centred on the image with a small random shift, zoomed by ±``zoom`` and turned by a
+quarter turn at random; the spec stores the resulting ``mm_per_pixel`` so the policy crops at the same scale.
+
+Outputs in ``--out`` (default ``models/<network>``): ``<network>.pt`` + ``<network>.json`` (the best epoch by
+validation top-1 accuracy: state_dict and manifest with training data, epochs, wall time, hardware, metrics),
+``last.pt`` (the resume state: weights, optimiser, epoch, history) and ``history.json``.
+
+``python -m grasp_sim evaluate --network CKPT --data DIR``: the rectangle metric (angle within 30° mod π and IoU
+> 0.25 with some ground-truth rectangle), top-1 and top-k, on the image-wise and object-wise test splits.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from grasp_sim.errors import GraspSimError
+
+#: Networks whose papers train with the Gaussian grasp representation.
+GAUSSIAN_NETWORKS = ("efficient_grasp", "improved_gcnn")
+#: Networks whose papers train with MSE instead of Smooth L1.
+MSE_NETWORKS = ("lrcnn",)
+#: Full-image pixels of the policy's workspace crop for the UR5 at the RealSense preset (see the module docstring).
+DEFAULT_VIEW_PX = 406
+
+
+class TrainingError(GraspSimError, ValueError):
+    """A training run that cannot start or continue: the message names the file or setting at fault."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    network: str
+    data: str
+    out: str
+    epochs: int = 10
+    batch_size: int = 8
+    lr: float = 1e-3
+    input_size: int | None = None  # default: the network's
+    arch_kwargs: tuple[tuple[str, Any], ...] = ()
+    encoding: str | None = None  # default: the paper's (see GAUSSIAN_NETWORKS)
+    view_px: int = DEFAULT_VIEW_PX
+    zoom: float = 0.1
+    max_shift: float = 20.0
+    depth: str = "perfect"  # or "stereo"
+    seed: int = 0
+    max_train: int | None = None  # use at most this many training images
+    max_val: int | None = 200
+    device: str = "auto"
+    threads: int | None = None
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def network_spec(cfg: TrainConfig):
+    from grasp_sim.networks.registry import default_spec
+
+    spec = default_spec(cfg.network)
+    if cfg.arch_kwargs:
+        spec = spec.with_kwargs(**dict(cfg.arch_kwargs))
+    if cfg.input_size:
+        spec = replace(spec, input_size=int(cfg.input_size))
+    return spec
+
+
+def _sources(cfg: TrainConfig):
+    from grasp_sim.data.formats import GeneratedSource
+
+    train = GeneratedSource(cfg.data, "train", depth=cfg.depth)
+    val = GeneratedSource(cfg.data, "val", depth=cfg.depth)
+    return train, val
+
+
+def _subset(source, n: int | None):
+    if n is None or n >= len(source):
+        return source
+    return [source[i] for i in range(n)] if n <= 64 else _Head(source, n)
+
+
+class _Head:
+    """The first ``n`` samples of a lazy source."""
+
+    def __init__(self, source, n: int):
+        self.source, self.n = source, n
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i: int):
+        if not 0 <= i < self.n:
+            raise IndexError(i)
+        return self.source[i]
+
+
+def mm_per_pixel_of(data: str | Path, view_px: int, input_size: int) -> float | None:
+    """Millimetres on the table per network input pixel, from the dataset's camera (median over samples)."""
+    metas = sorted(Path(data).glob("*_meta.json"))[:50]
+    vals = []
+    for p in metas:
+        m = json.loads(p.read_text())
+        K, T = np.array(m["camera"]["K"]), np.array(m["camera"]["T_world_cam"])
+        vals.append(1000.0 * (T[2, 3] - m["camera"].get("table_z", 0.0)) / K[0, 0])
+    return float(np.median(vals)) * view_px / input_size if vals else None
+
+
+def top_rectangles(
+    q: np.ndarray, angle: np.ndarray, width: np.ndarray, k: int, length: float, min_distance: int = 5
+) -> np.ndarray:
+    """The ``k`` best local maxima of a quality map as rectangles (u, v, θ, width, length), best first."""
+    from scipy.ndimage import maximum_filter
+
+    qf = np.nan_to_num(q, nan=-np.inf)
+    peaks = (qf == maximum_filter(qf, size=2 * min_distance + 1, mode="nearest")) & np.isfinite(qf)
+    vs, us = np.nonzero(peaks)
+    order = np.argsort(-qf[vs, us], kind="stable")[:k]
+    return np.array(
+        [(float(us[i]), float(vs[i]), float(angle[vs[i], us[i]]), float(width[vs[i], us[i]]), length) for i in order]
+    ).reshape(-1, 5)
+
+
+def rectangle_accuracy(module, spec, dataset, device, k: int = 5, limit: int | None = None) -> dict[str, Any]:
+    """Top-1 / top-k rectangle accuracy of ``module`` on a :class:`GraspDataset` (its items' ground truth)."""
+    from grasp_sim.data.metric import evaluate
+    from grasp_sim.networks.base import postprocess
+
+    pairs = []
+    module.eval()
+    n = len(dataset) if limit is None else min(limit, len(dataset))
+    with torch.inference_mode():
+        for i in range(n):
+            x, _, used = dataset[i]
+            a = dataset.augmented(used)
+            out = module(x[None].to(device))
+            q, ang, wid = postprocess([o.cpu() for o in out], spec)
+            length = float(np.median(a.grasps[:, 4])) if len(a.grasps) else 0.5 * spec.input_size / 10
+            pairs.append((top_rectangles(q, ang, wid, k, length), a.grasps))
+    s = evaluate(pairs, k=k)
+    return {
+        "images": s.images,
+        "top1": s.top1_correct / s.images if s.images else None,
+        "topk": s.topk_correct / s.images if s.images else None,
+        "k": k,
+        "top1_correct": s.top1_correct,
+        "topk_correct": s.topk_correct,
+    }
+
+
+def _datasets(cfg: TrainConfig, spec, train_src, val_src):
+    from grasp_sim.data.dataset import QUARTER_TURNS, Augmentation
+
+    encoding = cfg.encoding or ("gaussian" if cfg.network in GAUSSIAN_NETWORKS else "binary")
+    aug = Augmentation(
+        crop_size=cfg.view_px,
+        zoom=(1.0 - cfg.zoom, 1.0 + cfg.zoom),
+        rotations=QUARTER_TURNS,
+        max_shift=cfg.max_shift,
+        centre="image",
+    )
+    fixed = Augmentation(crop_size=cfg.view_px, zoom=(1.0, 1.0), rotations=(), centre="image")
+    sigma = 32.0 * spec.input_size / 224.0  # T = 32 at the papers' 224² input, scaled with the input size
+    ds_train = _TrackedDataset(train_src, spec, encoding=encoding, augmentation=aug, sigma=sigma, seed=cfg.seed)
+    ds_val = _TrackedDataset(val_src, spec, encoding=encoding, augmentation=fixed, sigma=sigma, seed=cfg.seed)
+    return ds_train, ds_val, encoding
+
+
+def _tracked_base():
+    from grasp_sim.data.dataset import GraspDataset
+
+    return GraspDataset
+
+
+class _TrackedDataset(_tracked_base()):  # type: ignore[misc]
+    """A GraspDataset that can also return the augmented sample of an item (for the rectangle metric)."""
+
+    def augmented(self, used: int):
+        from grasp_sim.data.dataset import augment
+
+        rng = np.random.default_rng([self.seed, self.epoch, used])
+        return augment(self.samples[used], self.spec.input_size, self.augmentation, rng)
+
+
+def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> dict[str, Any]:
+    """Train (or continue training) one network; returns the history and the best checkpoint's path."""
+    from grasp_sim.networks.losses import grasp_loss
+    from grasp_sim.networks.registry import build_network
+
+    if cfg.epochs < 1 or cfg.batch_size < 1 or not cfg.lr > 0:
+        raise TrainingError(f"epochs, batch size and learning rate must be positive, got {cfg}")
+    if cfg.threads:
+        torch.set_num_threads(int(cfg.threads))
+    device = _device(cfg.device)
+    out = Path(cfg.out)
+    state_path = out / "last.pt"
+    spec = network_spec(cfg)
+    spec = replace(spec, mm_per_pixel=mm_per_pixel_of(cfg.data, cfg.view_px, spec.input_size))
+    train_src, val_src = _sources(cfg)
+    train_src, val_src = _subset(train_src, cfg.max_train), _subset(val_src, cfg.max_val)
+    ds_train, ds_val, encoding = _datasets(cfg, spec, train_src, val_src)
+    torch.manual_seed(cfg.seed)
+    module = build_network(spec).to(device)
+    opt = torch.optim.Adam(module.parameters(), lr=cfg.lr)
+    loss_kind = "mse" if cfg.network in MSE_NETWORKS else "smooth_l1"
+    history: list[dict[str, Any]] = []
+    start_epoch = 0
+    best = -1.0
+    settings = _settings(cfg, spec, encoding, loss_kind, len(train_src), len(val_src))
+    if state_path.exists():
+        if not resume:
+            raise FileExistsError(f"{state_path} exists: pass --resume to continue that training, or another --out")
+        st = torch.load(state_path, map_location=device, weights_only=False)
+        if st["settings"] != settings:
+            diff = sorted(k for k in settings if st["settings"].get(k) != settings[k])
+            raise TrainingError(f"{state_path} was trained with other settings ({', '.join(diff)}); use another --out")
+        module.load_state_dict(st["model"])
+        opt.load_state_dict(st["optimizer"])
+        history, start_epoch, best = st["history"], st["epoch"], st["best"]
+    out.mkdir(parents=True, exist_ok=True)
+    t_run = time.perf_counter()
+    for epoch in range(start_epoch, cfg.epochs):
+        t_ep = time.perf_counter()
+        ds_train.set_epoch(epoch)
+        g = torch.Generator().manual_seed(cfg.seed * 1000 + epoch)
+        order = torch.randperm(len(ds_train), generator=g).tolist()
+        module.train()
+        losses = []
+        bar = _bar(len(order), f"{cfg.network} epoch {epoch + 1}/{cfg.epochs}", progress)
+        for b0 in range(0, len(order), cfg.batch_size):
+            items = [ds_train[i] for i in order[b0 : b0 + cfg.batch_size]]
+            x = torch.stack([it[0] for it in items]).to(device)
+            y = [torch.stack([it[1][m] for it in items]).to(device) for m in range(4)]
+            pred = module(x)
+            loss, _ = grasp_loss(pred, y, loss_kind)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+            bar.update(len(items))
+            bar.set_postfix(loss=f"{np.mean(losses[-20:]):.4f}")
+        bar.close()
+        val_loss = _val_loss(module, ds_val, device, loss_kind, cfg.batch_size)
+        acc = rectangle_accuracy(module, spec, ds_val, device)
+        rec = {
+            "epoch": epoch + 1,
+            "train_loss": float(np.mean(losses)),
+            "val_loss": val_loss,
+            "val_top1": acc["top1"],
+            "val_top5": acc["topk"],
+            "seconds": time.perf_counter() - t_ep,
+        }
+        history.append(rec)
+        if progress:
+            print(
+                f"epoch {epoch + 1}: train loss {rec['train_loss']:.4f}, val loss {val_loss:.4f}, "
+                f"val top-1 {100 * (acc['top1'] or 0):.1f}% (top-5 {100 * (acc['topk'] or 0):.1f}%), "
+                f"{rec['seconds']:.0f} s",
+                flush=True,
+            )
+        score = acc["top1"] or 0.0
+        if score > best:
+            best = score
+            _save_best(module, spec, out, cfg, settings, history)
+        torch.save(
+            {"model": module.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1, "history": history,
+             "best": best, "settings": settings},
+            state_path.with_suffix(".tmp"),
+        )
+        os.replace(state_path.with_suffix(".tmp"), state_path)
+        (out / "history.json").write_text(json.dumps({"settings": settings, "history": history}, indent=1) + "\n")
+    return {"history": history, "best_top1": best, "weights": str(out / f"{cfg.network}.pt"),
+            "wall_s_this_run": time.perf_counter() - t_run}
+
+
+def _settings(cfg: TrainConfig, spec, encoding: str, loss_kind: str, n_train: int, n_val: int) -> dict[str, Any]:
+    d = {k: v for k, v in cfg.__dict__.items() if k not in ("epochs", "device", "threads", "out")}
+    d["arch_kwargs"] = dict(cfg.arch_kwargs)
+    d.update(spec=spec.to_dict(), encoding=encoding, loss=loss_kind, n_train=n_train, n_val=n_val)
+    return d
+
+
+def _save_best(module, spec, out: Path, cfg: TrainConfig, settings: dict[str, Any], history) -> None:
+    from grasp_sim.networks.checkpoints import save_checkpoint
+
+    total = sum(h["seconds"] for h in history)
+    save_checkpoint(
+        module,
+        spec,
+        out / f"{cfg.network}.pt",
+        training_data={
+            "dataset": Path(cfg.data).name,
+            "split": "image_wise train",
+            "images": settings["n_train"],
+            "validation_images": settings["n_val"],
+            "epochs_trained": len(history),
+            "best_epoch": history[-1]["epoch"],
+            "batch_size": cfg.batch_size,
+            "lr": cfg.lr,
+            "encoding": settings["encoding"],
+            "loss": settings["loss"],
+            "view_px": cfg.view_px,
+            "depth": cfg.depth,
+            "seed": cfg.seed,
+            "wall_s": total,
+            "hardware": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+            f"torch {torch.__version__}, {torch.get_num_threads()} threads",
+        },
+        metrics={"val_top1": history[-1]["val_top1"], "val_top5": history[-1]["val_top5"],
+                 "val_loss": history[-1]["val_loss"]},
+    )
+
+
+def _val_loss(module, ds, device, loss_kind: str, batch: int) -> float:
+    from grasp_sim.networks.losses import grasp_loss
+
+    module.eval()
+    total, n = 0.0, 0
+    with torch.inference_mode():
+        for b0 in range(0, len(ds), batch):
+            items = [ds[i] for i in range(b0, min(len(ds), b0 + batch))]
+            x = torch.stack([it[0] for it in items]).to(device)
+            y = [torch.stack([it[1][m] for it in items]).to(device) for m in range(4)]
+            loss, _ = grasp_loss(module(x), y, loss_kind)
+            total += float(loss) * len(items)
+            n += len(items)
+    return total / max(n, 1)
+
+
+class _NoBar:
+    def update(self, n: int) -> None: ...
+    def set_postfix(self, **kw: Any) -> None: ...
+    def close(self) -> None: ...
+
+
+def _bar(total: int, desc: str, enabled: bool):
+    if not enabled:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="img", dynamic_ncols=True)
+
+
+# ------------------------------------------------------------------------------------------------ evaluate
+def evaluate_checkpoint(
+    weights: str | Path, data: str | Path, *, split: str = "test", k: int = 5, depth: str = "perfect",
+    view_px: int | None = None, limit: int | None = None,
+) -> dict[str, Any]:
+    """Rectangle accuracy of a checkpoint on the image-wise and object-wise ``split`` of a generated dataset."""
+    from grasp_sim.data.dataset import Augmentation
+    from grasp_sim.data.formats import GeneratedSource
+    from grasp_sim.networks.checkpoints import load_checkpoint, read_manifest
+
+    module, spec = load_checkpoint(weights)
+    manifest = read_manifest(weights)
+    vp = view_px or (manifest.get("training_data") or {}).get("view_px") or DEFAULT_VIEW_PX
+    fixed = Augmentation(crop_size=int(vp), zoom=(1.0, 1.0), rotations=(), centre="image")
+    out: dict[str, Any] = {"weights": str(weights), "data": str(data), "split": split, "k": k}
+    for scheme in ("image_wise", "object_wise"):
+        src = GeneratedSource(data, split, scheme=scheme, depth=depth)
+        if len(src) == 0:
+            out[scheme] = None
+            continue
+        ds = _TrackedDataset(src, spec, augmentation=fixed)
+        out[scheme] = rectangle_accuracy(module, spec, ds, torch.device("cpu"), k=k, limit=limit)
+    return out
+
+
+__all__ = [
+    "DEFAULT_VIEW_PX",
+    "GAUSSIAN_NETWORKS",
+    "TrainConfig",
+    "TrainingError",
+    "evaluate_checkpoint",
+    "mm_per_pixel_of",
+    "rectangle_accuracy",
+    "top_rectangles",
+    "train",
+]
