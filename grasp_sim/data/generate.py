@@ -129,6 +129,7 @@ def _randomise_look(st: dict[str, Any], rng: np.random.Generator, cfg: GenerateC
     tilt[:, 2] = 0.0
     d = st["light_dir"] + tilt
     m.light_dir[:] = d / np.linalg.norm(d, axis=1, keepdims=True)
+    cam = world.camera.camera_id
     dz = float(rng.uniform(-cfg.height_jitter, cfg.height_jitter))
     m.cam_pos[cam] = st["cam_pos"] + np.array([0.0, 0.0, dz])
     return {"light_gain": float(gain), "camera_dz": dz}
