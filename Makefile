@@ -7,9 +7,12 @@ SEED    ?= 0
 TRIALS  ?=
 OUT     ?= results
 SWEEP   ?= baselines
+NETWORK ?= grconvnet3
+DATA    ?= data/sim_v1
+SCENES  ?= 2000
 export MUJOCO_GL ?= egl
 
-.PHONY: setup test bench bench-ci baseline assets lint speed sweep soak
+.PHONY: setup test bench bench-ci baseline assets lint speed sweep soak dataset train
 
 setup:
 	python3 -m venv .venv
@@ -27,6 +30,12 @@ bench:
 
 sweep:
 	$(PY) -m grasp_sim sweep benchmarks/sweeps/$(SWEEP).toml --workers $(WORKERS) --out $(OUT)/sweeps/$(SWEEP) --resume
+
+dataset:
+	$(PY) -m grasp_sim dataset --scenes $(SCENES) --out $(DATA) --workers $(WORKERS) --verify 0.03 --seed 1 --resume
+
+train:
+	$(PY) -m grasp_sim train --network $(NETWORK) --data $(DATA) --out models/$(NETWORK) --resume
 
 soak:
 	$(PY) benchmarks/soak.py --workers $(WORKERS) --out $(OUT)/soak

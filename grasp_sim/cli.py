@@ -238,7 +238,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         batch_size=args.batch_size, lr=args.lr, input_size=args.input_size,
         arch_kwargs=tuple(sorted(json.loads(args.arch_kwargs).items())) if args.arch_kwargs else (),
         encoding=args.encoding, depth=args.depth, seed=args.seed, max_train=args.max_train, device=args.device,
-        threads=args.threads,
+        threads=args.threads, time_budget=args.time_budget,
     )
     r = train(cfg, resume=args.resume, progress=not args.quiet)
     print(f"best validation top-1 {100 * r['best_top1']:.1f}%; weights: {r['weights']} (+ manifest .json)")
@@ -425,6 +425,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--max-train", type=_positive_int, default=None)
     tr.add_argument("--device", default="auto")
     tr.add_argument("--threads", type=_positive_int, default=None)
+    tr.add_argument("--time-budget", type=float, default=None, help="seconds of training in all, then stop")
     tr.add_argument("--resume", action="store_true")
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(fn=cmd_train)

@@ -65,6 +65,7 @@ class TrainConfig:
     max_val: int | None = 200
     device: str = "auto"
     threads: int | None = None
+    time_budget: float | None = None  # s of training (all epochs, validation included): stop after the batch past it
 
 
 def _device(name: str) -> torch.device:
@@ -237,7 +238,10 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
         history, start_epoch, best = st["history"], st["epoch"], st["best"]
     out.mkdir(parents=True, exist_ok=True)
     t_run = time.perf_counter()
+    spent = sum(h["seconds"] for h in history)  # earlier runs' share of the time budget
     for epoch in range(start_epoch, cfg.epochs):
+        if cfg.time_budget is not None and spent >= cfg.time_budget:
+            break
         t_ep = time.perf_counter()
         ds_train.set_epoch(epoch)
         g = torch.Generator().manual_seed(cfg.seed * 1000 + epoch)
@@ -245,7 +249,10 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
         module.train()
         losses = []
         bar = _bar(len(order), f"{cfg.network} epoch {epoch + 1}/{cfg.epochs}", progress)
+        seen = 0
         for b0 in range(0, len(order), cfg.batch_size):
+            if cfg.time_budget is not None and spent + time.perf_counter() - t_ep >= cfg.time_budget:
+                break
             items = [ds_train[i] for i in order[b0 : b0 + cfg.batch_size]]
             x = torch.stack([it[0] for it in items]).to(device)
             y = [torch.stack([it[1][m] for it in items]).to(device) for m in range(4)]
@@ -255,6 +262,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
             loss.backward()
             opt.step()
             losses.append(float(loss.detach()))
+            seen += len(items)
             bar.update(len(items))
             bar.set_postfix(loss=f"{np.mean(losses[-20:]):.4f}")
         bar.close()
@@ -262,13 +270,15 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
         acc = rectangle_accuracy(module, spec, ds_val, device)
         rec = {
             "epoch": epoch + 1,
-            "train_loss": float(np.mean(losses)),
+            "train_loss": float(np.mean(losses)) if losses else float("nan"),
             "val_loss": val_loss,
             "val_top1": acc["top1"],
             "val_top5": acc["topk"],
+            "images_seen": seen,
             "seconds": time.perf_counter() - t_ep,
         }
         history.append(rec)
+        spent += rec["seconds"]
         if progress:
             print(
                 f"epoch {epoch + 1}: train loss {rec['train_loss']:.4f}, val loss {val_loss:.4f}, "
@@ -292,7 +302,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
 
 
 def _settings(cfg: TrainConfig, spec, encoding: str, loss_kind: str, n_train: int, n_val: int) -> dict[str, Any]:
-    d = {k: v for k, v in cfg.__dict__.items() if k not in ("epochs", "device", "threads", "out")}
+    d = {k: v for k, v in cfg.__dict__.items() if k not in ("epochs", "device", "threads", "out", "time_budget")}
     d["arch_kwargs"] = dict(cfg.arch_kwargs)
     d.update(spec=spec.to_dict(), encoding=encoding, loss=loss_kind, n_train=n_train, n_val=n_val)
     return d
@@ -312,6 +322,8 @@ def _save_best(module, spec, out: Path, cfg: TrainConfig, settings: dict[str, An
             "images": settings["n_train"],
             "validation_images": settings["n_val"],
             "epochs_trained": len(history),
+            "images_seen": sum(h.get("images_seen", 0) for h in history),
+            "time_budget_s": cfg.time_budget,
             "best_epoch": history[-1]["epoch"],
             "batch_size": cfg.batch_size,
             "lr": cfg.lr,
