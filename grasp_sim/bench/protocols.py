@@ -21,11 +21,20 @@ published numbers of the paper it reproduces (for side-by-side tables). Keys::
     [scene_params]                   # passed to the scene generator (k, k_min, k_max, gap, region)
     [appearance]                     # table, lighting, seed
     [published]                      # source = "...", and entries {successes, attempts} or {rate}
+
+:func:`parse_protocol` checks every key before a run starts, and each error (:class:`SceneFileError`) names the
+file and the key: names must be registered, counts integers in [1, MAX_COUNT] (``max_consecutive_failures``
+and ``seed`` may be 0), ``grip_force`` within the gripper's datasheet range, ``scene_params`` only the scene
+generator's keyword arguments (integer counts, distances in [0, 1] m, ``k`` at most the number of objects), and a
+``scene_file`` must load with the protocol's objects and arm.
 """
 
 from __future__ import annotations
 
+import inspect
+import math
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -118,40 +127,55 @@ def list_protocols() -> list[str]:
 
 
 _INT_KEYS = ("rounds", "attempts_per_object", "max_attempts", "max_consecutive_failures", "seed")
-_KNOWN = {
-    "name",
-    "description",
-    "arm",
-    "gripper",
-    "camera",
-    "noise",
-    "object_set",
-    "objects",
-    "scene",
-    "scene_file",
-    "grip_force",
-    "scene_params",
-    "appearance",
-    "published",
-    *_INT_KEYS,
-}
+#: Counts that must be at least 1 (the others, and the seed, may be 0).
+_POSITIVE_KEYS = ("rounds", "attempts_per_object", "max_attempts")
+#: Upper bound of every count: a typo of a few extra digits would otherwise queue a run that never ends.
+MAX_COUNT = 1_000_000
+MAX_SEED = 2**63 - 1
+_STR_KEYS = ("name", "description", "arm", "gripper", "camera", "noise", "object_set", "scene_file")
+_TABLE_KEYS = ("scene_params", "appearance", "published")
+_KNOWN = {"objects", "scene", "grip_force", *_STR_KEYS, *_TABLE_KEYS, *_INT_KEYS}
+_PUBLISHED_META = ("source", "criterion")
+_PUBLISHED_ENTRY = ("successes", "attempts", "rate", "source", "criterion", "object", "protocol", "scene")
 
 
 def load_protocol(name_or_path: str | Path) -> Protocol:
-    """A protocol by registered name (a file in ``benchmarks/protocols``) or by path to a TOML file."""
+    """A protocol by registered name (a file in ``benchmarks/protocols``) or by path to a TOML file.
+
+    Unknown names raise :class:`UnknownNameError`; unreadable or malformed files a :class:`SceneFileError` that
+    names the file and the key at fault.
+    """
     p = Path(name_or_path)
     if p.suffix != ".toml":
         p = PROTOCOLS_DIR / f"{name_or_path}.toml"
-        if not p.exists():
+        try:
+            found = p.is_file()
+        except (OSError, ValueError):  # a name no file can have (a NUL byte, too long)
+            found = False
+        if not found:
             raise UnknownNameError("protocol", str(name_or_path), list_protocols())
     try:
-        data = tomllib.loads(p.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as e:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:  # ValueError: TOMLDecodeError, UnicodeDecodeError, a NUL in the path
         raise SceneFileError(f"{p}: cannot read protocol: {e}") from None
     return parse_protocol(data, p)
 
 
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_number(x: Any) -> bool:
+    if not isinstance(x, (int, float)) or isinstance(x, bool):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:  # an int too large for a float
+        return False
+
+
 def parse_protocol(data: dict[str, Any], path: Path | None = None) -> Protocol:
+    """Validate a protocol's keys (see the module docstring); every error names the file and the key."""
     from grasp_sim.world.camera import get_camera_preset
     from grasp_sim.world.grippers import get_gripper
     from grasp_sim.world.noise import make_noise
@@ -159,63 +183,188 @@ def parse_protocol(data: dict[str, Any], path: Path | None = None) -> Protocol:
     from grasp_sim.world.robots import get_arm
 
     where = str(path) if path else "<protocol>"
+    if not isinstance(data, dict):
+        raise SceneFileError(f"{where}: a protocol is a table of keys, got {type(data).__name__}")
     unknown = set(data) - _KNOWN
     if unknown:
-        raise SceneFileError(f"{where}: unknown keys {sorted(unknown)}; valid keys: {sorted(_KNOWN)}")
+        raise SceneFileError(f"{where}: unknown keys {sorted(map(str, unknown))}; valid keys: {sorted(_KNOWN)}")
 
     def fail(key: str, msg: str) -> SceneFileError:
         return SceneFileError(f"{where}: '{key}': {msg}")
 
+    for key in _STR_KEYS:
+        if key in data and not isinstance(data[key], str) and not (key == "noise" and data[key] is None):
+            raise fail(key, f"must be a string, got {type(data[key]).__name__} {data[key]!r}")
+    for key in _TABLE_KEYS:
+        if key in data and not isinstance(data[key], dict):
+            raise fail(key, f"must be a table ([{key}]), got {type(data[key]).__name__} {data[key]!r}")
+
     scene = data.get("scene")
-    if scene not in SCENE_KINDS:
+    if not isinstance(scene, str) or scene not in SCENE_KINDS:
         raise fail("scene", f"must be one of {list(SCENE_KINDS)}, got {scene!r}")
     for key in _INT_KEYS:
-        if key in data and (not isinstance(data[key], int) or isinstance(data[key], bool) or data[key] < 0):
-            raise fail(key, f"must be a non-negative integer, got {data[key]!r}")
-    try:
-        arm = get_arm(data.get("arm", "ur5")).name
-        gripper = get_gripper(data.get("gripper", "robotiq_2f85")).name
-        camera = get_camera_preset(data.get("camera", "realsense_d435")).name
-        if data.get("noise") is not None:
-            make_noise(data["noise"])
-        if "objects" in data:
-            objects = tuple(data["objects"])
-            for o in objects:
-                get_object(o)
-        else:
-            objects = tuple(get_object_set(data.get("object_set", "default")))
-        ap = data.get("appearance", {})
-        appearance = Appearance(**ap) if ap else Appearance()
-    except (KeyError, TypeError, ValueError) as e:
-        raise SceneFileError(f"{where}: {e}") from None
+        if key not in data:
+            continue
+        lo = 1 if key in _POSITIVE_KEYS else 0
+        hi = MAX_SEED if key == "seed" else MAX_COUNT
+        if not _is_int(data[key]) or not lo <= data[key] <= hi:
+            raise fail(key, f"must be an integer in [{lo}, {hi}], got {data[key]!r}")
+
+    def registered(key: str, name: str, get: Callable[[str], Any]) -> Any:
+        try:
+            return get(name)
+        except UnknownNameError as e:
+            raise fail(key, str(e)) from None
+
+    arm = registered("arm", data.get("arm", "ur5"), get_arm).name
+    grip = registered("gripper", data.get("gripper", "robotiq_2f85"), get_gripper)
+    camera = registered("camera", data.get("camera", "realsense_d435"), get_camera_preset).name
+    noise = data.get("noise")
+    if noise is not None:
+        registered("noise", noise, make_noise)
+    if "objects" in data:
+        if "object_set" in data:
+            raise fail("objects", "give 'objects' or 'object_set', not both")
+        raw = data["objects"]
+        if not isinstance(raw, list) or not all(isinstance(o, str) for o in raw):
+            raise fail("objects", f"must be a list of object names, got {raw!r}")
+        objects = tuple(raw)
+        for o in objects:
+            registered("objects", o, get_object)
+    else:
+        objects = tuple(registered("object_set", data.get("object_set", "default"), get_object_set))
     if not objects:
         raise fail("objects", "the object list is empty")
+
+    appearance = _parse_appearance(data.get("appearance", {}), fail)
     grip_force = data.get("grip_force")
-    if grip_force is not None and not isinstance(grip_force, (int, float)):
-        raise fail("grip_force", f"must be a number in newtons, got {grip_force!r}")
+    if grip_force is not None:
+        lo, hi = grip.force_range
+        if not _is_number(grip_force) or not lo <= grip_force <= hi:
+            raise fail(
+                "grip_force", f"must be a number of newtons in the {grip.name} range {lo}-{hi}, got {grip_force!r}"
+            )
+    scene_params = _parse_scene_params(scene, data.get("scene_params", {}), len(objects), fail)
+    published = _parse_published(data.get("published", {}), fail)
+
+    name = data.get("name", path.stem if path else "protocol")
+    if not name or any(c in name for c in "/\\\x00") or not name.isprintable():
+        raise fail("name", f"must be a non-empty printable name without path separators, got {name!r}")
     scene_file = None
     if scene == "file":
-        if "scene_file" not in data:
-            raise fail("scene_file", "a 'file' protocol needs scene_file")
+        if not data.get("scene_file"):
+            raise fail("scene_file", "a 'file' protocol needs scene_file (a path relative to the protocol file)")
         scene_file = (path.parent if path else Path.cwd()) / data["scene_file"]
+        from grasp_sim.world.scene import ARM_LAYOUTS
+        from grasp_sim.world.scenes import load_scene_file
+
+        try:
+            load_scene_file(scene_file, objects, ARM_LAYOUTS[arm])  # fail now, not in the middle of a run
+        except SceneFileError as e:
+            raise fail("scene_file", str(e)) from None
+    elif "scene_file" in data:
+        raise fail("scene_file", f"only a scene = 'file' protocol reads a scene file (scene is {scene!r})")
     return Protocol(
-        name=str(data.get("name", path.stem if path else "protocol")),
+        name=name,
         scene=scene,
         objects=objects,
         arm=arm,
-        gripper=gripper,
+        gripper=grip.name,
         camera=camera,
-        noise=data.get("noise"),
-        description=str(data.get("description", "")),
-        rounds=int(data.get("rounds", 10)),
-        attempts_per_object=int(data.get("attempts_per_object", 10)),
-        max_attempts=int(data.get("max_attempts", 20)),
-        max_consecutive_failures=int(data.get("max_consecutive_failures", 2)),
-        seed=int(data.get("seed", 0)),
+        noise=noise,
+        description=data.get("description", ""),
+        rounds=data.get("rounds", 10),
+        attempts_per_object=data.get("attempts_per_object", 10),
+        max_attempts=data.get("max_attempts", 20),
+        max_consecutive_failures=data.get("max_consecutive_failures", 2),
+        seed=data.get("seed", 0),
         grip_force=None if grip_force is None else float(grip_force),
-        scene_params=dict(data.get("scene_params", {})),
+        scene_params=scene_params,
         appearance=appearance,
-        published=dict(data.get("published", {})),
+        published=published,
         scene_file=scene_file,
         path=path,
     )
+
+
+def _parse_appearance(ap: dict[str, Any], fail: Callable[[str, str], SceneFileError]) -> Appearance:
+    for k, v in ap.items():
+        if k == "seed":
+            if not _is_int(v) or not 0 <= v <= MAX_SEED:
+                raise fail("appearance", f"'seed' must be an integer in [0, {MAX_SEED}], got {v!r}")
+        elif k in ("table", "lighting"):
+            if not isinstance(v, str):
+                raise fail("appearance", f"{k!r} must be a preset name, got {v!r}")
+        else:
+            raise fail("appearance", f"unknown key {k!r}; valid keys: lighting, seed, table")
+    try:
+        return Appearance(**ap)
+    except (UnknownNameError, ValueError) as e:
+        raise fail("appearance", str(e)) from None
+
+
+def _parse_scene_params(
+    scene: str, params: dict[str, Any], n_objects: int, fail: Callable[[str, str], SceneFileError]
+) -> dict[str, Any]:
+    """The scene generator's keyword arguments: names it accepts, integer counts >= 1, distances in [0, 1] m."""
+    fn = SCENE_TYPES.get(scene)
+    accepted = (
+        {}
+        if fn is None or scene == "single"  # single and file scenes take no parameters from the protocol
+        else {
+            p.name: p.default
+            for p in inspect.signature(fn).parameters.values()
+            if p.kind is inspect.Parameter.KEYWORD_ONLY
+        }
+    )
+    for k, v in params.items():
+        if k not in accepted:
+            raise fail(
+                "scene_params", f"{scene!r} scenes take no parameter {k!r}; valid: {sorted(accepted) or 'none'}"
+            )
+        if _is_int(accepted[k]):
+            if not _is_int(v) or not 1 <= v <= MAX_COUNT:
+                raise fail("scene_params", f"{k!r} must be an integer in [1, {MAX_COUNT}], got {v!r}")
+        elif not _is_number(v) or not 0.0 <= v <= 1.0:
+            raise fail("scene_params", f"{k!r} must be a distance in [0, 1] m, got {v!r}")
+    merged = {**accepted, **params}
+    if "k" in merged and merged["k"] > n_objects:
+        raise fail("scene_params", f"'k' = {merged['k']} objects per scene, but the object list has {n_objects}")
+    if "k_min" in merged and "k_max" in merged and merged["k_min"] > merged["k_max"]:
+        raise fail("scene_params", f"'k_min' = {merged['k_min']} is above 'k_max' = {merged['k_max']}")
+    return {k: float(v) if isinstance(accepted[k], float) else v for k, v in params.items()}
+
+
+def _parse_published(pub: dict[str, Any], fail: Callable[[str, str], SceneFileError]) -> dict[str, Any]:
+    """``source``/``criterion`` metadata and entries ``{successes, attempts}`` or ``{rate}`` (see
+    :func:`grasp_sim.bench.report.paper_comparison`)."""
+    from grasp_sim.bench.report import CRITERIA as _CRITERIA
+    for label, entry in pub.items():
+        if not isinstance(entry, dict):
+            if label not in _PUBLISHED_META or not isinstance(entry, str):
+                raise fail(
+                    "published", f"{label!r} must be an entry table, or 'source'/'criterion' text; got {entry!r}"
+                )
+            if label == "criterion" and entry not in _CRITERIA:
+                raise fail("published", f"'criterion' must be one of {list(_CRITERIA)}, got {entry!r}")
+            continue
+        bad = set(entry) - set(_PUBLISHED_ENTRY)
+        if bad:
+            raise fail("published", f"entry {label!r}: unknown keys {sorted(bad)}; valid: {list(_PUBLISHED_ENTRY)}")
+        for k in ("source", "criterion", "object", "protocol", "scene"):
+            if k in entry and not isinstance(entry[k], str):
+                raise fail("published", f"entry {label!r}: {k!r} must be a string, got {entry[k]!r}")
+        if entry.get("criterion", "lifted") not in _CRITERIA:
+            raise fail("published", f"entry {label!r}: 'criterion' must be one of {list(_CRITERIA)}")
+        s, n, rate = entry.get("successes"), entry.get("attempts"), entry.get("rate")
+        if s is not None or n is not None:
+            if not (_is_int(s) and _is_int(n) and 0 <= s <= n and 0 < n <= MAX_COUNT):
+                raise fail(
+                    "published", f"entry {label!r}: needs integers 0 <= successes <= attempts, attempts >= 1"
+                )
+        elif rate is not None:
+            if not _is_number(rate) or not 0.0 <= rate <= 1.0:
+                raise fail("published", f"entry {label!r}: 'rate' must be a fraction in [0, 1], got {rate!r}")
+        else:
+            raise fail("published", f"entry {label!r} needs 'successes' and 'attempts', or 'rate'")
+    return dict(pub)

@@ -19,29 +19,69 @@ import cv2
 import numpy as np
 
 from grasp_sim import geometry as geo
-from grasp_sim.grasping.types import GraspMaps, ImageGrasp, WorldGrasp
+from grasp_sim.grasping.types import CropTransform, GraspMaps, ImageGrasp, InvalidMapsError, WorldGrasp
+
+#: Largest |value| of a crop transform field (pixels): anything beyond is no camera image.
+MAX_CROP_PX = 1_000_000
+_F32_MAX = float(np.finfo(np.float32).max)
+_MAP_NAMES = ("quality", "angle", "width")
 
 
-class InvalidMapsError(ValueError):
-    """Policy output that cannot be used (NaN/inf, wrong shape or dtype); the message says what is wrong."""
+def is_finite_number(x: object) -> bool:
+    """True for a finite real number (Python or numpy; not a bool, not an int too large for a float)."""
+    if not isinstance(x, (int, float, np.integer, np.floating)) or isinstance(x, (bool, np.bool_)):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:
+        return False
 
 
 def validate_maps(maps: object) -> GraspMaps:
+    """``maps`` checked as a policy output: three non-empty 2-D floating-point maps of one shape, finite and
+    within float32 range, and a sane :class:`CropTransform`. Returns the maps with each field as an ndarray (the
+    values and dtypes unchanged); raises :class:`InvalidMapsError` naming the field at fault."""
     if not isinstance(maps, GraspMaps):
-        raise InvalidMapsError(f"policy returned {type(maps).__name__}, expected GraspMaps")
-    for name in ("quality", "angle", "width"):
-        a = np.asarray(getattr(maps, name))
+        raise InvalidMapsError(
+            f"policy returned {type(maps).__name__}, expected GraspMaps or a list of WorldGrasp"
+        )
+    arrays = {}
+    for name in _MAP_NAMES:
+        try:
+            a = np.asarray(getattr(maps, name))
+        except ValueError as e:  # ragged nested sequences
+            raise InvalidMapsError(f"{name} map is not an array: {e}") from None
         if a.ndim != 2 or a.size == 0:
             raise InvalidMapsError(f"{name} map must be 2-D and non-empty, got shape {a.shape}")
         if not np.issubdtype(a.dtype, np.floating):
             raise InvalidMapsError(f"{name} map must be floating point, got {a.dtype}")
-        if not np.all(np.isfinite(a)):
-            raise InvalidMapsError(f"{name} map has {int(np.sum(~np.isfinite(a)))} non-finite values")
-    if maps.crop.out_size and max(maps.quality.shape) != maps.crop.out_size:
+        finite = np.isfinite(a)
+        if not np.all(finite):
+            raise InvalidMapsError(f"{name} map has {int(np.sum(~finite))} non-finite values")
+        if a.dtype.itemsize > 4 and np.any(np.abs(a) > _F32_MAX):
+            raise InvalidMapsError(f"{name} map has values beyond the float32 range (max |x| {np.abs(a).max():.3g})")
+        arrays[name] = a
+    shapes = {name: a.shape for name, a in arrays.items()}
+    if len(set(shapes.values())) != 1:
+        raise InvalidMapsError(f"quality, angle and width maps must have one shape, got {shapes}")
+    crop = maps.crop
+    if not isinstance(crop, CropTransform):
+        raise InvalidMapsError(f"crop must be a CropTransform, got {type(crop).__name__}")
+    for name in ("u0", "v0", "size", "out_size"):
+        x = getattr(crop, name)
+        if not is_finite_number(x) or abs(x) > MAX_CROP_PX:
+            raise InvalidMapsError(f"crop {name} must be a finite number of pixels (|x| <= {MAX_CROP_PX}), got {x!r}")
+    if crop.size < 0 or crop.out_size < 0 or (crop.out_size and crop.size <= 0):
         raise InvalidMapsError(
-            f"maps are {maps.quality.shape} but the crop transform says {maps.crop.out_size} pixels"
+            f"crop size and out_size must be >= 0 pixels, size > 0 when out_size is set; got {crop}"
         )
-    return maps
+    if crop.out_size and max(shapes["quality"]) != crop.out_size:
+        raise InvalidMapsError(
+            f"maps are {shapes['quality']} but the crop transform says {crop.out_size} pixels"
+        )
+    if all(arrays[n] is getattr(maps, n) for n in _MAP_NAMES):
+        return maps
+    return GraspMaps(arrays["quality"], arrays["angle"], arrays["width"], crop)
 
 
 def smooth(a: np.ndarray, sigma: float) -> np.ndarray:
@@ -123,6 +163,8 @@ def deproject_grasp(
     H, W = depth.shape
     if not (0 <= g.u <= W - 1 and 0 <= g.v <= H - 1) or not all(map(math.isfinite, (g.u, g.v, g.theta))):
         raise ValueError(f"grasp pixel ({g.u:.1f}, {g.v:.1f}) is outside the {W}x{H} image")
+    if not (math.isfinite(g.width_px) and abs(g.width_px) <= math.hypot(W, H)):
+        raise ValueError(f"grasp width {g.width_px:.4g} px at ({g.u:.1f}, {g.v:.1f}) is wider than the {W}x{H} image")
     uu, vv = jaw_line_pixels(g, depth.shape)
     d_line = depth[vv, uu]
     valid = d_line > 0

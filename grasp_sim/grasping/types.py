@@ -12,6 +12,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 
+class InvalidMapsError(ValueError):
+    """Policy output that cannot be used (NaN/inf, wrong shape or dtype, a malformed crop or grasp); the message
+    names the field and says what is wrong. The runner records it as the attempt's ``policy_error``."""
+
+
 @dataclass(frozen=True)
 class CropTransform:
     """Where a network's input came from in the full image.
@@ -61,9 +66,14 @@ class GraspMaps:
     crop: CropTransform = field(default_factory=CropTransform)
 
     def __post_init__(self) -> None:
-        shapes = {name: np.shape(getattr(self, name)) for name in ("quality", "angle", "width")}
+        shapes = {}
+        for name in ("quality", "angle", "width"):
+            try:
+                shapes[name] = np.shape(getattr(self, name))
+            except ValueError as e:  # a ragged nested list
+                raise InvalidMapsError(f"GraspMaps: the {name} map is not an array: {e}") from None
         if len(set(shapes.values())) != 1 or len(shapes["quality"]) != 2:
-            raise ValueError(
+            raise InvalidMapsError(
                 f"GraspMaps: quality, angle and width must be 2-D maps of one shape, got {shapes}"
             )
 

@@ -2,11 +2,26 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
-from grasp_sim.grasping.selection import GripperGeometry, deproject_grasp, select_grasps, validate_maps
-from grasp_sim.grasping.types import GraspMaps, ImageGrasp, WorldGrasp
+import numpy as np
+
+from grasp_sim import geometry as geo
+from grasp_sim.grasping.selection import (
+    GripperGeometry,
+    deproject_grasp,
+    is_finite_number,
+    select_grasps,
+    validate_maps,
+)
+from grasp_sim.grasping.types import GraspMaps, ImageGrasp, InvalidMapsError, WorldGrasp
 from grasp_sim.policies.base import Observation
+
+#: World grasps farther than this from the robot base (the world origin, m) are malformed policy output: no arm
+#: of the project reaches past 1 m, and the table is 1.4 m across (nearer but unreachable ones are the
+#: executor's ``ik_unreachable``).
+MAX_GRASP_DISTANCE = 2.0
 
 
 class NoGraspError(RuntimeError):
@@ -34,14 +49,16 @@ def plan_from_output(
     Maps: best-quality pixel(s) after smoothing, deprojected in order until one has valid depth; with
     ``refine``, the top ``refine_k`` peaks (non-maximum suppressed) go through :func:`refine_grasp` first.
     World grasps (oracle): the first one (refinement does not apply).
+
+    Malformed output (NaN/inf, wrong shapes or dtypes, a bad crop, a world grasp that is not finite or is far
+    beyond any arm's reach) raises :class:`InvalidMapsError` naming the field (the runner's ``policy_error``);
+    output with nothing usable in it (no positive quality, a pixel off the image or without depth) raises
+    :class:`NoGraspError` (``no_grasp``).
     """
     if isinstance(output, list):
         if not output:
             raise NoGraspError("the policy returned no grasp candidates")
-        g = output[0]
-        if not isinstance(g, WorldGrasp):
-            raise TypeError(f"policy returned a list of {type(g).__name__}, expected WorldGrasp")
-        return PlannedGrasp(g, None, None)
+        return PlannedGrasp(validate_world_grasp(output[0], obs), None, None)
     maps = validate_maps(output)
     cands = select_grasps(maps, k=max(top_k, refine_k if refine else 1), sigma=sigma)
     if not cands:
@@ -66,3 +83,42 @@ def plan_from_output(
         except ValueError as e:
             errors.append(str(e))
     raise NoGraspError("; ".join(errors))
+
+
+def validate_world_grasp(g: object, obs: Observation) -> WorldGrasp:
+    """``g`` checked as a policy's world grasp: finite numbers, within :data:`MAX_GRASP_DISTANCE` of the base,
+    a non-negative width and a target that is -1 or an object of the scene (visible in the segmentation when the
+    policy has no ground truth). The yaw is wrapped into [-pi/2, pi/2) (a parallel-jaw grasp is symmetric under
+    pi). Raises :class:`InvalidMapsError` naming the field at fault."""
+    if not isinstance(g, WorldGrasp):
+        raise InvalidMapsError(f"policy returned a list of {type(g).__name__}, expected WorldGrasp")
+    pos = g.position
+    if not (isinstance(pos, (tuple, list, np.ndarray)) and len(pos) == 3):
+        raise InvalidMapsError(f"world grasp position must be 3 numbers (m), got {pos!r}")
+    if not all(map(is_finite_number, pos)):
+        raise InvalidMapsError(f"world grasp position {pos!r} is not 3 finite numbers (m)")
+    p = tuple(float(c) for c in pos)
+    if math.hypot(*p) > MAX_GRASP_DISTANCE:
+        raise InvalidMapsError(
+            f"world grasp position {p} m is {math.hypot(*p):.3g} m from the robot base (at most {MAX_GRASP_DISTANCE})"
+        )
+    for name in ("yaw", "width", "quality"):
+        x = getattr(g, name)
+        if not is_finite_number(x):
+            raise InvalidMapsError(f"world grasp {name} must be a finite number, got {x!r}")
+    if g.width < 0:
+        raise InvalidMapsError(f"world grasp width must be >= 0 m, got {g.width!r}")
+    t = g.target_id
+    if not isinstance(t, (int, np.integer)) or isinstance(t, (bool, np.bool_)):
+        raise InvalidMapsError(f"world grasp target_id must be an integer object index, got {t!r}")
+    t = int(t)
+    if obs.world is not None:
+        n = len(obs.world.sm.object_names)
+        if not -1 <= t < n:
+            raise InvalidMapsError(f"world grasp target_id {t} is not -1 or one of the scene's {n} objects")
+    elif t != -1 and not np.any(obs.rgbd.seg == t):
+        raise InvalidMapsError(f"world grasp target_id {t} is not -1 or an object in the segmentation image")
+    yaw = float(g.yaw)
+    if not -math.pi / 2 <= yaw < math.pi / 2:
+        yaw = float(geo.wrap_half_pi(yaw))
+    return WorldGrasp(position=p, yaw=yaw, width=float(g.width), quality=float(g.quality), target_id=t)

@@ -162,17 +162,35 @@ def plan_clutter(
     return ScenePlan("clutter", tuple(pl), settle_time=3.0)
 
 
-def load_scene_file(path: str | Path, pool: Sequence[str], layout: ArmLayout) -> ScenePlan:
-    """Read a hand-made scene: ``[[object]]`` entries with ``name``, ``pos = [x, y]`` or ``[x, y, z]`` (m),
-    and optional ``yaw_deg``. Objects are matched to the pool by name, in order.
+#: The keys of a scene file's ``[[object]]`` entry.
+SCENE_FILE_KEYS = ("name", "pos", "yaw_deg")
+#: Highest start height (m) of an object in a scene file: objects rest on the table or drop from above it.
+MAX_DROP_HEIGHT = 1.0
 
-    Errors name the file and the entry at fault.
+
+def _is_number(x: object) -> bool:
+    if not isinstance(x, (int, float)) or isinstance(x, bool):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:  # an int too large for a float
+        return False
+
+
+def load_scene_file(path: str | Path, pool: Sequence[str], layout: ArmLayout) -> ScenePlan:
+    """Read a hand-made scene: ``[[object]]`` entries with ``name``, ``pos = [x, y]`` or ``[x, y, z]`` (m,
+    ``0 <= z <= MAX_DROP_HEIGHT``), and optional ``yaw_deg``. Objects are matched to the pool by name, in order.
+
+    Errors (:class:`~grasp_sim.errors.SceneFileError`) name the file and the entry at fault.
     """
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as e:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:  # ValueError: TOMLDecodeError, UnicodeDecodeError, a NUL in the path
         raise SceneFileError(f"{path}: cannot read scene file: {e}") from None
+    unknown = sorted(set(data) - {"object"})
+    if unknown:
+        raise SceneFileError(f"{path}: unknown keys {unknown}; a scene file holds only [[object]] entries")
     entries = data.get("object")
     if not isinstance(entries, list) or not entries:
         raise SceneFileError(f"{path}: needs at least one [[object]] entry")
@@ -182,21 +200,29 @@ def load_scene_file(path: str | Path, pool: Sequence[str], layout: ArmLayout) ->
         where = f"{path}: [[object]] entry {n}"
         if not isinstance(e, dict) or "name" not in e or "pos" not in e:
             raise SceneFileError(f"{where}: needs 'name' and 'pos'")
+        bad = sorted(set(e) - set(SCENE_FILE_KEYS))
+        if bad:
+            raise SceneFileError(f"{where}: unknown keys {bad}; valid keys: {list(SCENE_FILE_KEYS)}")
         name = e["name"]
+        if not isinstance(name, str):
+            raise SceneFileError(f"{where}: 'name' must be an object name, got {name!r}")
         try:
             get_object(name)
         except KeyError as err:
             raise SceneFileError(f"{where}: {err}") from None
         pos = e["pos"]
-        if not (
-            isinstance(pos, list) and len(pos) in (2, 3) and all(isinstance(c, (int, float)) for c in pos)
-        ):
+        if not (isinstance(pos, list) and len(pos) in (2, 3) and all(map(_is_number, pos))):
             raise SceneFileError(
-                f"{where} ({name}): 'pos' must be [x, y] or [x, y, z] in metres, got {pos!r}"
+                f"{where} ({name}): 'pos' must be [x, y] or [x, y, z], finite numbers in metres, got {pos!r}"
+            )
+        z = float(pos[2]) if len(pos) == 3 else 0.002
+        if not 0.0 <= z <= MAX_DROP_HEIGHT:
+            raise SceneFileError(
+                f"{where} ({name}): 'pos' z = {z} m must be in [0, {MAX_DROP_HEIGHT}] m (the table top is z = 0)"
             )
         yaw = e.get("yaw_deg", 0.0)
-        if not isinstance(yaw, (int, float)) or not math.isfinite(yaw):
-            raise SceneFileError(f"{where} ({name}): 'yaw_deg' must be a number, got {yaw!r}")
+        if not _is_number(yaw):
+            raise SceneFileError(f"{where} ({name}): 'yaw_deg' must be a finite number of degrees, got {yaw!r}")
         try:
             check_placement(layout, name, float(pos[0]), float(pos[1]))
         except WorkspaceError as err:
@@ -207,7 +233,6 @@ def load_scene_file(path: str | Path, pool: Sequence[str], layout: ArmLayout) ->
                 f"{where}: object {name!r} is not in the scene's object pool {sorted(set(pool))}"
             )
         used.add(cands[0])
-        z = float(pos[2]) if len(pos) == 3 else 0.002
         pl.append(Placement(cands[0], (float(pos[0]), float(pos[1]), z), yaw_quat(math.radians(yaw))))
     return ScenePlan("file", tuple(pl), settle_time=1.0)
 
