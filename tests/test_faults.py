@@ -164,3 +164,15 @@ def test_a_policy_that_blocks_the_alarm_is_ended_by_the_worker_watchdog(tmp_path
     by_obj = {r.round: r.outcome for r in s.records}
     assert by_obj[0].success and by_obj[1].reason == "worker_crash", by_obj
     assert time.perf_counter() - t0 < 90
+
+
+def test_an_exception_during_execution_is_recorded_and_the_run_goes_on(tmp_path, monkeypatch):
+    from grasp_sim.grasping import execution
+
+    def boom(self, grasp):
+        raise RuntimeError("solver exploded")
+
+    monkeypatch.setattr(execution.Executor, "execute", boom)
+    s = run_protocol(parse_protocol(dict(SMALL)), "oracle", tmp_path / "x", workers=1, progress=False, figures=0)
+    assert len(s.records) == 6
+    assert all(r.outcome.reason == "unstable_sim" and "solver exploded" in r.outcome.message for r in s.records)

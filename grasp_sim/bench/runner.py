@@ -252,8 +252,15 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
         timings["inference"] = time.perf_counter() - t0
         if planned is not None and planned.world.target_id >= 0:
             target_name = pool[planned.world.target_id]
+        res = None
         if outcome is None:
-            res = executor.execute(planned.world)
+            try:
+                res = executor.execute(planned.world)
+            except Exception as e:  # a bug of ours, not the policy's: recorded, the run goes on
+                log.error("execution raised in %s round %d:\n%s", pr.name, task.round, traceback.format_exc())
+                outcome = Outcome.fail("unstable_sim", f"execution raised {type(e).__name__}: {e}")
+                fails_in_row = pr.max_consecutive_failures
+        if res is not None:
             timings["physics"] += res.timings["physics"]
             timings["ik"] += res.timings["ik"]
             if res.object_index is not None:

@@ -127,9 +127,12 @@ class ArmIK:
         self.config.update(np.clip(np.asarray(q_init, float), self.lower, self.upper))
         pe = re = float("inf")
         for it in range(1, max_iters + 1):
-            vel = mink.solve_ik(
-                self.config, [self.task], dt=1.0, solver="daqp", limits=self.limits, damping=1e-6
-            )
+            try:
+                vel = mink.solve_ik(
+                    self.config, [self.task], dt=1.0, solver="daqp", limits=self.limits, damping=1e-6
+                )
+            except mink.exceptions.NoSolutionFound:  # the QP is infeasible from here: not converged
+                return IKResult(self.config.q.copy(), False, pe, re, it)
             self.config.integrate_inplace(vel, 1.0)
             p, Rm = self.fk(self.config.q)
             pe = float(np.linalg.norm(p - position))
