@@ -10,9 +10,11 @@ SWEEP   ?= baselines
 NETWORK ?= grconvnet3
 DATA    ?= data/sim_v1
 SCENES  ?= 2000
+BUDGET  ?= 360
+NETWORKS ?= efficient_grasp fagdnet ggcnn2 grconvnet3 improved_gcnn lrcnn rsconvnet
 export MUJOCO_GL ?= egl
 
-.PHONY: setup test bench bench-ci baseline assets lint speed sweep soak dataset train
+.PHONY: setup test bench bench-ci baseline assets lint speed sweep soak dataset train train-all table
 
 setup:
 	python3 -m venv .venv
@@ -36,6 +38,16 @@ dataset:
 
 train:
 	$(PY) -m grasp_sim train --network $(NETWORK) --data $(DATA) --out models/$(NETWORK) --resume
+
+# Every reference network under one budget: BUDGET seconds of training each (2 threads), validation included.
+train-all:
+	for n in $(NETWORKS); do \
+		$(PY) -m grasp_sim train --network $$n --data $(DATA) --out models/$$n --epochs 100 \
+			--time-budget $(BUDGET) --threads 2 --resume --quiet || exit 1; \
+	done
+
+table:
+	$(PY) benchmarks/model_table.py --data $(DATA) --workers $(WORKERS)
 
 soak:
 	$(PY) benchmarks/soak.py --workers $(WORKERS) --out $(OUT)/soak

@@ -279,26 +279,35 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
         }
         history.append(rec)
         spent += rec["seconds"]
-        if progress:
-            print(
-                f"epoch {epoch + 1}: train loss {rec['train_loss']:.4f}, val loss {val_loss:.4f}, "
-                f"val top-1 {100 * (acc['top1'] or 0):.1f}% (top-5 {100 * (acc['topk'] or 0):.1f}%), "
-                f"{rec['seconds']:.0f} s",
-                flush=True,
-            )
+        print(  # one line per epoch, with or without the progress bar
+            f"{cfg.network} epoch {epoch + 1}: train loss {rec['train_loss']:.4f}, val loss {val_loss:.4f}, "
+            f"val top-1 {100 * (acc['top1'] or 0):.1f}% (top-5 {100 * (acc['topk'] or 0):.1f}%), "
+            f"{rec['seconds']:.0f} s",
+            flush=True,
+        )
         score = acc["top1"] or 0.0
         if score > best:
             best = score
             _save_best(module, spec, out, cfg, settings, history)
         torch.save(
-            {"model": module.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1, "history": history,
-             "best": best, "settings": settings},
+            {
+                "model": module.state_dict(),
+                "optimizer": opt.state_dict(),
+                "epoch": epoch + 1,
+                "history": history,
+                "best": best,
+                "settings": settings,
+            },
             state_path.with_suffix(".tmp"),
         )
         os.replace(state_path.with_suffix(".tmp"), state_path)
         (out / "history.json").write_text(json.dumps({"settings": settings, "history": history}, indent=1) + "\n")
-    return {"history": history, "best_top1": best, "weights": str(out / f"{cfg.network}.pt"),
-            "wall_s_this_run": time.perf_counter() - t_run}
+    return {
+        "history": history,
+        "best_top1": best,
+        "weights": str(out / f"{cfg.network}.pt"),
+        "wall_s_this_run": time.perf_counter() - t_run,
+    }
 
 
 def _settings(cfg: TrainConfig, spec, encoding: str, loss_kind: str, n_train: int, n_val: int) -> dict[str, Any]:
@@ -336,8 +345,11 @@ def _save_best(module, spec, out: Path, cfg: TrainConfig, settings: dict[str, An
             "hardware": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
             f"torch {torch.__version__}, {torch.get_num_threads()} threads",
         },
-        metrics={"val_top1": history[-1]["val_top1"], "val_top5": history[-1]["val_top5"],
-                 "val_loss": history[-1]["val_loss"]},
+        metrics={
+            "val_top1": history[-1]["val_top1"],
+            "val_top5": history[-1]["val_top5"],
+            "val_loss": history[-1]["val_loss"],
+        },
     )
 
 
@@ -373,8 +385,14 @@ def _bar(total: int, desc: str, enabled: bool):
 
 # ------------------------------------------------------------------------------------------------ evaluate
 def evaluate_checkpoint(
-    weights: str | Path, data: str | Path, *, split: str = "test", k: int = 5, depth: str = "perfect",
-    view_px: int | None = None, limit: int | None = None,
+    weights: str | Path,
+    data: str | Path,
+    *,
+    split: str = "test",
+    k: int = 5,
+    depth: str = "perfect",
+    view_px: int | None = None,
+    limit: int | None = None,
 ) -> dict[str, Any]:
     """Rectangle accuracy of a checkpoint on the image-wise and object-wise ``split`` of a generated dataset."""
     from grasp_sim.data.dataset import Augmentation
