@@ -7,8 +7,12 @@ direction: the narrowest strip that fits the gripper, whose outermost points lie
 whose mean surface normal there is within 35° of the closing line on both sides (antipodal, inside the
 friction cone of 45° at friction 1), gives the grasp, centred on the strip so both pads touch at once.
 Candidates whose fingers would land on another object, or on another part of the target, are dropped; where
-every deep grasp is blocked, a shallower one (pad centre 8 mm below the top) is tried. Objects are tried
-highest first (the top of a pile), then narrowest.
+every deep grasp is blocked, a shallower one (pad centre 8 mm below the top) is tried; the bin's walls count as
+a neighbour. Among the strips, those whose contact line passes at least 2 mm above the centre of mass win:
+held at (near) points, as on a faceted polytope, the object pivots about that line and tips out when its
+centre of mass sits above it. Objects are tried highest first (the top of a pile), then narrowest; those
+outside the workspace (+3 cm) come after, nearest first, where the arm's IK plans the approach, descent and
+lift (objects pushed out of a pile are still within reach).
 """
 
 from __future__ import annotations
@@ -21,11 +25,14 @@ import numpy as np
 import trimesh
 
 from grasp_sim import geometry as geo
+from grasp_sim.grasping.execution import ExecutionConfig
+from grasp_sim.grasping.motion import ArmIK, IKFailure, cartesian_line
 from grasp_sim.grasping.selection import GripperGeometry
 from grasp_sim.grasping.types import WorldGrasp
 from grasp_sim.policies.base import Observation, Policy, register_policy
 from grasp_sim.world.grippers import get_gripper
 from grasp_sim.world.objects import get_object
+from grasp_sim.world.scene import BinSpec
 
 
 @cache
@@ -34,6 +41,18 @@ def surface_points(name: str, n: int = 2000) -> tuple[np.ndarray, np.ndarray]:
     mesh = trimesh.load(get_object(name).visual_mesh, force="mesh")
     pts, faces = trimesh.sample.sample_surface_even(mesh, n, seed=0)
     return np.asarray(pts), np.asarray(mesh.face_normals)[faces]
+
+
+@cache
+def bin_wall_points(b: BinSpec, step: float = 0.004) -> np.ndarray:
+    """Points over the top of the bin's walls (world frame), so the finger test keeps the fingers off them."""
+    cx, cy = b.centre
+    hx, hy = b.half_size[0] + 2 * b.wall_thickness, b.half_size[1] + 2 * b.wall_thickness  # as world/scene.py
+    xs = np.arange(-hx, hx + 1e-9, step)
+    ys = np.arange(-hy, hy + 1e-9, step)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    on_wall = (np.abs(gx) >= b.half_size[0]) | (np.abs(gy) >= b.half_size[1])
+    return np.c_[gx[on_wall] + cx, gy[on_wall] + cy, np.full(int(on_wall.sum()), b.wall_height)]
 
 
 def gripper_geometry(gripper: str) -> GripperGeometry:
@@ -51,6 +70,8 @@ class OraclePolicy(Policy):
         finger_thickness: float = 0.02,  # pad + finger behind it: 18 mm on the 2F-85, 15 mm on the RG2
         clearance: float = 0.01,
         max_normal_deg: float = 35.0,
+        hang_margin: float = 0.002,
+        hang_weight: float = 10.0,
     ):
         self.yaws = np.radians(np.arange(-90.0, 90.0, yaw_step_deg))
         #: pad centre below the object's top (m): the default first; shallower ones clear neighbours in a pile
@@ -58,6 +79,13 @@ class OraclePolicy(Policy):
         self.max_normal_deg = max_normal_deg
         self.finger_thickness = finger_thickness
         self.clearance = clearance
+        #: the line through the two contacts should pass this far above the centre of mass (m): held at (near)
+        #: points, the object pivots about that line and hangs below it, or tips over when it sits on top
+        self.hang_margin = hang_margin
+        #: score per metre the contact line falls short of ``hang_margin`` (the score is in metres of width)
+        self.hang_weight = hang_weight
+        self._ik = None  # ((arm, gripper), ArmIK), built on first use
+        self.open_clearance = ExecutionConfig().open_clearance  # the executor opens to the width plus this
 
     def predict(self, obs: Observation) -> list[WorldGrasp]:
         w = obs.world
@@ -70,21 +98,46 @@ class OraclePolicy(Policy):
             p, nrm = surface_points(w.sm.object_names[i])
             posed[i] = p @ R.T + w.object_pos(i)
             normals[i] = nrm @ R.T
+        walls = bin_wall_points(w.sm.layout.bin) if w.sm.config.bin else None
         cands: list[tuple[float, float, WorldGrasp]] = []
         for i, pts in posed.items():
             com = w.data.xipos[w.sm.object_bodies[i]]
             others = [p for j, p in posed.items() if j != i]
+            if walls is not None:
+                others.append(walls)
             g = self._best_for_object(i, pts, normals[i], com, others, gg, obs.table_z)
             if g is not None:
                 cands.append((-float(pts[:, 2].max()), g.width, g))
-        if obs.workspace is not None:  # what the arm can reach: the workspace and a 3 cm margin
-            x0, x1, y0, y1 = obs.workspace
-            m = 0.03
-            cands = [
-                c for c in cands if x0 - m <= c[2].position[0] <= x1 + m and y0 - m <= c[2].position[1] <= y1 + m
-            ]
         cands.sort(key=lambda c: (c[0], c[1]))
-        return [c[2] for c in cands]
+        if obs.workspace is None:
+            return [c[2] for c in cands]
+        # What the arm surely reaches: the workspace and a 3 cm margin. Objects pushed or rolled out of it come
+        # after those inside, nearest first, where the arm's IK finds the whole approach, descent and lift.
+        x0, x1, y0, y1 = obs.workspace
+        m = 0.03
+        inside, outside = [], []
+        for c in cands:
+            x, y = c[2].position[:2]
+            out = max(x0 - m - x, x - x1 - m, 0.0) + max(y0 - m - y, y - y1 - m, 0.0)
+            (outside if out > 0.0 else inside).append((out, c[2]))
+        outside.sort(key=lambda c: c[0])
+        return [g for _, g in inside] + [g for _, g in outside if self._reachable(w, g)]
+
+    def _reachable(self, w, g: WorldGrasp) -> bool:
+        """The executor's motion plan, kinematics only: IK for the pre-grasp, straight lines down and up."""
+        key = (w.config.arm, w.config.gripper)
+        if self._ik is None or self._ik[0] != key:
+            self._ik = (key, ArmIK(*key))
+        ik, cfg = self._ik[1], ExecutionConfig()
+        p = np.asarray(g.position, float)
+        try:
+            q_pre = ik.solve_or_raise(p + [0, 0, cfg.pregrasp_height], g.yaw)
+            R = ik.fk(q_pre)[1]
+            down = cartesian_line(ik, q_pre, p + [0, 0, cfg.pregrasp_height], p, R)
+            cartesian_line(ik, down[-1], p, p + [0, 0, cfg.lift_height], R)
+        except IKFailure:
+            return False
+        return True
 
     def _best_for_object(self, i, pts, nrm, com, others, gg: GripperGeometry, table_z) -> WorldGrasp | None:
         """Narrowest antipodal strip that fits, through the centre of mass or, failing that, through points of a
@@ -123,13 +176,23 @@ class OraclePolicy(Policy):
                 if width + self.clearance > gg.stroke:
                     continue
                 centre = c + 0.5 * (a_lo + a_hi) * d
-                # narrow, near the centre of mass, deep (a shallow grasp only where the deep one is blocked)
-                score = width + 0.5 * float(np.linalg.norm(centre - com[:2])) + 2.0 * (gg.grasp_depth - depth)
+                # narrow, near the centre of mass, deep (a shallow grasp only where the deep one is blocked),
+                # contact line above the centre of mass
+                axis_z = 0.5 * (
+                    float(pts[strip & (along <= a_lo + 0.002), 2].mean())  # the contacts, as in _antipodal
+                    + float(pts[strip & (along >= a_hi - 0.002), 2].mean())
+                )
+                score = (
+                    width
+                    + 0.5 * float(np.linalg.norm(centre - com[:2]))
+                    + 2.0 * (gg.grasp_depth - depth)
+                    + self.hang_weight * max(0.0, self.hang_margin - (axis_z - float(com[2])))
+                )
                 if best is not None and score >= best[0]:
                     continue
                 if not self._antipodal(pts, nrm, strip, along, a_lo, a_hi, d, tip_z, gg):
                     continue
-                half_open = 0.5 * (width + self.clearance)
+                half_open = 0.5 * min(width + self.open_clearance, gg.stroke)  # where the executor opens to
                 if self._fingers_blocked(centre, d, n, half_open, tip_z, gg, [pts] + others):
                     continue
                 best = (
