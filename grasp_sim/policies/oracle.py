@@ -195,6 +195,8 @@ class OraclePolicy(Policy):
                 half_open = 0.5 * min(width + self.open_clearance, gg.stroke)  # where the executor opens to
                 if self._fingers_blocked(centre, d, n, half_open, tip_z, gg, [pts] + others):
                     continue
+                if self._squeezes_others(centre, d, n, half_open, tip_z, gg, others):
+                    continue
                 best = (
                     score,
                     WorldGrasp((float(centre[0]), float(centre[1]), float(z_tcp)), float(yaw), width, 1.0, i),
@@ -218,6 +220,18 @@ class OraclePolicy(Policy):
             if float(n @ (sign * d3)) < cos_max * max(float(np.linalg.norm(n)), 1e-12):
                 return False
         return True
+
+    def _squeezes_others(self, centre, d, n, half_open, tip_z, gg, clouds) -> bool:
+        """True when another object has points between the closing pads (at pad height): it would be squeezed
+        and lifted with the target (``multiple_objects``), as when the target lies on it or interlocks."""
+        for pts in clouds:
+            rel = pts[:, :2] - centre
+            along, across = rel @ d, rel @ n
+            inside = (np.abs(along) < half_open - 0.002) & (np.abs(across) <= 0.5 * gg.pad_width)
+            at_pads = (pts[:, 2] >= tip_z) & (pts[:, 2] <= tip_z + gg.pad_length)
+            if np.count_nonzero(inside & at_pads) >= 3:
+                return True
+        return False
 
     def _fingers_blocked(self, centre, d, n, half_open, tip_z, gg, clouds) -> bool:
         """True when any point lies in the volume either finger sweeps while descending to ``tip_z``."""
