@@ -6,13 +6,13 @@
 For each ``models/<name>/<name>.pt`` (with its manifest):
 
 * parameters (from the manifest) and CPU latency (median of 20 forward passes, batch 1, 2 threads, at its input size);
-* rectangle accuracy, top-1, on the dataset's image-wise and object-wise test splits
-  (``python -m grasp_sim evaluate``);
+* rectangle accuracy, top-1, on the dataset's image-wise and object-wise test splits (the first ``--eval-images``
+  of each, 200 by default; ``python -m grasp_sim evaluate`` scores them all);
 * physical success with 95% Wilson intervals on the ``single``, ``multi`` and ``clutter`` protocols (the same
   seeds, hence the same scenes, for every network), policy ``network:<weights>``, refinement off;
 
 then the Spearman rank correlation between image-wise accuracy and each physical success rate. Writes
-``models/TABLE.md`` and ``models/table.json``, and a model card ``models/<name>/CARD.md`` for each network (the
+``models/TABLE.md`` and ``models/table.json``, and a model card ``models/<name>/<name>.md`` for each network (the
 manifest's training data, epochs, wall time, hardware, and the numbers above).
 """
 
@@ -102,6 +102,7 @@ def main() -> int:
     ap.add_argument("--clutter-rounds", type=int, default=10)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--only", nargs="*", default=None)
+    ap.add_argument("--eval-images", type=int, default=200, help="images of each test split scored (first N)")
     args = ap.parse_args()
 
     from grasp_sim.data.train import evaluate_checkpoint
@@ -117,7 +118,7 @@ def main() -> int:
         w = models / name / f"{name}.pt"
         man = read_manifest(w)
         print(f"== {name}", flush=True)
-        ev = evaluate_checkpoint(w, args.data, split="test")
+        ev = evaluate_checkpoint(w, args.data, split="test", limit=args.eval_images)
         row = {
             "parameters": man["parameters"],
             "input_size": man["spec"]["input_size"],
@@ -185,7 +186,7 @@ def _card(folder: Path, name: str, r: dict) -> None:
         "",
         "Measured by `python benchmarks/model_table.py`; the runs are in `runs/` beside this file (not committed).",
     ]
-    (folder / "CARD.md").write_text("\n".join(lines) + "\n")
+    (folder / f"{name}.md").write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":
