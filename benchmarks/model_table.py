@@ -103,6 +103,7 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--only", nargs="*", default=None)
     ap.add_argument("--eval-images", type=int, default=200, help="images of each test split scored (first N)")
+    ap.add_argument("--latency-only", action="store_true", help="re-measure only the latency column (quiet machine)")
     args = ap.parse_args()
 
     from grasp_sim.data.train import evaluate_checkpoint
@@ -112,6 +113,13 @@ def main() -> int:
     table_path = models / "table.json"
     rows = json.loads(table_path.read_text())["rows"] if table_path.exists() else {}
     names = sorted(p.name for p in models.iterdir() if (p / f"{p.name}.pt").exists())
+    if args.latency_only:
+        for name in names:
+            if name in rows:
+                rows[name]["latency_ms"] = latency_ms(models / name / f"{name}.pt")
+                _card(models / name, name, rows[name])
+        table_path.write_text(json.dumps({"rows": rows}, indent=1) + "\n")
+        names = []
     for name in names:
         if args.only and name not in args.only:
             continue
