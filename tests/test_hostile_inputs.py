@@ -400,6 +400,8 @@ def scene_dicts(draw):
             d["object"] = draw(st.one_of(st.just([]), junk))
         elif isinstance(d["object"], list) and d["object"]:
             e = d["object"][draw(st.integers(0, len(d["object"]) - 1))]
+            if not isinstance(e, dict):  # the list itself was replaced by junk above
+                continue
             key = draw(st.sampled_from(sorted(HOSTILE_ENTRY)))
             if draw(st.integers(0, 4)) == 0:
                 e.pop(key, None)
