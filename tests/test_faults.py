@@ -44,6 +44,9 @@ def reference(tmp_path_factory):
 _DRIVER = """
 import os, resource, signal, sys
 os.environ.setdefault("MUJOCO_GL", "egl")
+# Ctrl-C as in a terminal, even when this test runs in the background (a shell starts background jobs with SIGINT
+# ignored, and Python then installs no KeyboardInterrupt handler)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 limit = int(sys.argv[3])
 if limit:
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails with EFBIG instead of killing us
