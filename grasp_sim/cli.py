@@ -48,7 +48,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise UnknownNameError("policy", args.policy, [*POLICIES, "network:<name>", "<module>:<factory>"])
     out = Path(args.out or f"results/{protocol.name}-{args.policy.replace(':', '_')}")
     if args.policy == "heuristic":
-        print("policy: heuristic (depth-only classical baseline; no trained network weights ship yet)")
+        print("policy: heuristic (depth-only classical baseline; the shipped networks in models/ do not beat it yet)")
     summary = run_protocol(
         protocol,
         args.policy,
