@@ -30,6 +30,16 @@ R_MJCAM_CV: FloatArray = np.diag([1.0, -1.0, -1.0])
 
 
 # --------------------------------------------------------------------------------------------- angles
+def is_finite_number(x: object) -> bool:
+    """True for a finite real number (Python or numpy; not a bool, not an int too large for a float)."""
+    if not isinstance(x, (int, float, np.integer, np.floating)) or isinstance(x, (bool, np.bool_)):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:
+        return False
+
+
 def wrap_angle(a: ArrayLike) -> FloatArray | float:
     """Wrap radians to ``[-pi, pi)``."""
     out = (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi

@@ -32,7 +32,6 @@ generator's keyword arguments (integer counts, distances in [0, 1] m, ``k`` at m
 from __future__ import annotations
 
 import inspect
-import math
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -40,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from grasp_sim.errors import SceneFileError, UnknownNameError
+from grasp_sim.geometry import is_finite_number
 from grasp_sim.world.appearance import Appearance
 from grasp_sim.world.scene import SceneConfig
 from grasp_sim.world.scenes import SCENE_TYPES
@@ -165,15 +165,6 @@ def _is_int(x: Any) -> bool:
     return isinstance(x, int) and not isinstance(x, bool)
 
 
-def _is_number(x: Any) -> bool:
-    if not isinstance(x, (int, float)) or isinstance(x, bool):
-        return False
-    try:
-        return math.isfinite(x)
-    except OverflowError:  # an int too large for a float
-        return False
-
-
 def parse_protocol(data: dict[str, Any], path: Path | None = None) -> Protocol:
     """Validate a protocol's keys (see the module docstring); every error names the file and the key."""
     from grasp_sim.world.camera import get_camera_preset
@@ -240,7 +231,7 @@ def parse_protocol(data: dict[str, Any], path: Path | None = None) -> Protocol:
     grip_force = data.get("grip_force")
     if grip_force is not None:
         lo, hi = grip.force_range
-        if not _is_number(grip_force) or not lo <= grip_force <= hi:
+        if not is_finite_number(grip_force) or not lo <= grip_force <= hi:
             raise fail(
                 "grip_force", f"must be a number of newtons in the {grip.name} range {lo}-{hi}, got {grip_force!r}"
             )
@@ -325,7 +316,7 @@ def _parse_scene_params(
         if _is_int(accepted[k]):
             if not _is_int(v) or not 1 <= v <= MAX_COUNT:
                 raise fail("scene_params", f"{k!r} must be an integer in [1, {MAX_COUNT}], got {v!r}")
-        elif not _is_number(v) or not 0.0 <= v <= 1.0:
+        elif not is_finite_number(v) or not 0.0 <= v <= 1.0:
             raise fail("scene_params", f"{k!r} must be a distance in [0, 1] m, got {v!r}")
     merged = {**accepted, **params}
     if "k" in merged and merged["k"] > n_objects:
@@ -363,7 +354,7 @@ def _parse_published(pub: dict[str, Any], fail: Callable[[str, str], SceneFileEr
                     "published", f"entry {label!r}: needs integers 0 <= successes <= attempts, attempts >= 1"
                 )
         elif rate is not None:
-            if not _is_number(rate) or not 0.0 <= rate <= 1.0:
+            if not is_finite_number(rate) or not 0.0 <= rate <= 1.0:
                 raise fail("published", f"entry {label!r}: 'rate' must be a fraction in [0, 1], got {rate!r}")
         else:
             raise fail("published", f"entry {label!r} needs 'successes' and 'attempts', or 'rate'")

@@ -19,22 +19,13 @@ import cv2
 import numpy as np
 
 from grasp_sim import geometry as geo
+from grasp_sim.geometry import is_finite_number
 from grasp_sim.grasping.types import CropTransform, GraspMaps, ImageGrasp, InvalidMapsError, WorldGrasp
 
 #: Largest |value| of a crop transform field (pixels): anything beyond is no camera image.
 MAX_CROP_PX = 1_000_000
 _F32_MAX = float(np.finfo(np.float32).max)
 _MAP_NAMES = ("quality", "angle", "width")
-
-
-def is_finite_number(x: object) -> bool:
-    """True for a finite real number (Python or numpy; not a bool, not an int too large for a float)."""
-    if not isinstance(x, (int, float, np.integer, np.floating)) or isinstance(x, (bool, np.bool_)):
-        return False
-    try:
-        return math.isfinite(x)
-    except OverflowError:
-        return False
 
 
 def validate_maps(maps: object) -> GraspMaps:

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from grasp_sim.errors import SceneFileError, WorkspaceError, lookup
+from grasp_sim.geometry import is_finite_number
 from grasp_sim.world.objects import get_object
 from grasp_sim.world.scene import ArmLayout, check_placement
 from grasp_sim.world.world import Placement, yaw_quat
@@ -168,15 +169,6 @@ SCENE_FILE_KEYS = ("name", "pos", "yaw_deg")
 MAX_DROP_HEIGHT = 1.0
 
 
-def _is_number(x: object) -> bool:
-    if not isinstance(x, (int, float)) or isinstance(x, bool):
-        return False
-    try:
-        return math.isfinite(x)
-    except OverflowError:  # an int too large for a float
-        return False
-
-
 def load_scene_file(path: str | Path, pool: Sequence[str], layout: ArmLayout) -> ScenePlan:
     """Read a hand-made scene: ``[[object]]`` entries with ``name``, ``pos = [x, y]`` or ``[x, y, z]`` (m,
     ``0 <= z <= MAX_DROP_HEIGHT``), and optional ``yaw_deg``. Objects are matched to the pool by name, in order.
@@ -211,7 +203,7 @@ def load_scene_file(path: str | Path, pool: Sequence[str], layout: ArmLayout) ->
         except KeyError as err:
             raise SceneFileError(f"{where}: {err}") from None
         pos = e["pos"]
-        if not (isinstance(pos, list) and len(pos) in (2, 3) and all(map(_is_number, pos))):
+        if not (isinstance(pos, list) and len(pos) in (2, 3) and all(map(is_finite_number, pos))):
             raise SceneFileError(
                 f"{where} ({name}): 'pos' must be [x, y] or [x, y, z], finite numbers in metres, got {pos!r}"
             )
@@ -221,7 +213,7 @@ def load_scene_file(path: str | Path, pool: Sequence[str], layout: ArmLayout) ->
                 f"{where} ({name}): 'pos' z = {z} m must be in [0, {MAX_DROP_HEIGHT}] m (the table top is z = 0)"
             )
         yaw = e.get("yaw_deg", 0.0)
-        if not _is_number(yaw):
+        if not is_finite_number(yaw):
             raise SceneFileError(f"{where} ({name}): 'yaw_deg' must be a finite number of degrees, got {yaw!r}")
         try:
             check_placement(layout, name, float(pos[0]), float(pos[1]))
