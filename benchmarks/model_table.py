@@ -22,31 +22,21 @@ import argparse
 import json
 import os
 import shutil
-import statistics
 import sys
 import tempfile
-import time
 from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-def latency_ms(weights: Path, n: int = 20) -> float:
-    import torch
-
+def latency_ms(weights: Path) -> float:
+    """Median of 20 forward passes, batch 1, 2 threads (the networks table's own measurement)."""
     from grasp_sim.networks.checkpoints import load_checkpoint
+    from grasp_sim.networks.efficiency import measure_latency
 
-    torch.set_num_threads(2)
     module, spec = load_checkpoint(weights)
-    x = torch.randn(1, spec.in_channels, spec.input_size, spec.input_size, generator=torch.Generator().manual_seed(0))
-    ts = []
-    with torch.inference_mode():
-        for _ in range(n + 3):
-            t0 = time.perf_counter()
-            module(x)
-            ts.append(time.perf_counter() - t0)
-    return 1000 * statistics.median(ts[3:])
+    return measure_latency(module, (1, spec.in_channels, spec.input_size, spec.input_size), threads=2, repeats=20)
 
 
 def physical(weights: Path, protocol: str, trials: int | None, workers: int) -> dict:
