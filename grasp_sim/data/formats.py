@@ -68,7 +68,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from grasp_sim.errors import GraspSimError
-from grasp_sim.networks.labels import params_from_corners
+from grasp_sim.networks.labels import _as_grasps, params_from_corners
 
 #: Image size of the Cornell dataset, (height, width).
 CORNELL_SHAPE = (480, 640)
@@ -154,11 +154,26 @@ def grasps_to_jacquard(grasps: ArrayLike) -> NDArray[np.float64]:
 
 
 # ------------------------------------------------------------------------------------------ file readers
-def read_rgb(path: Path | str) -> NDArray[np.uint8]:
-    """An 8-bit colour image as (H, W, 3) RGB; :class:`SampleError` when missing or unreadable."""
+def _existing(path: Path | str) -> Path:
+    """``path`` as a Path, or :class:`SampleError` when it is not a file."""
     p = Path(path)
     if not p.is_file():
         raise SampleError(p, "file not found")
+    return p
+
+
+def _read_ascii(path: Path | str, what: str = "a text file") -> str:
+    """The text of an ASCII file; :class:`SampleError` when missing or not ASCII text."""
+    p = _existing(path)
+    try:
+        return p.read_text(encoding="ascii")
+    except (OSError, UnicodeDecodeError) as e:
+        raise SampleError(p, f"not {what} ({e})") from None
+
+
+def read_rgb(path: Path | str) -> NDArray[np.uint8]:
+    """An 8-bit colour image as (H, W, 3) RGB; :class:`SampleError` when missing or unreadable."""
+    p = _existing(path)
     img = cv2.imread(str(p), cv2.IMREAD_COLOR)
     if img is None:
         raise SampleError(p, "not a readable image")
@@ -167,9 +182,7 @@ def read_rgb(path: Path | str) -> NDArray[np.uint8]:
 
 def read_mask(path: Path | str) -> NDArray[np.bool_]:
     """A mask image as (H, W) bool (any non-zero pixel is True)."""
-    p = Path(path)
-    if not p.is_file():
-        raise SampleError(p, "file not found")
+    p = _existing(path)
     img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise SampleError(p, "not a readable image")
@@ -178,9 +191,7 @@ def read_mask(path: Path | str) -> NDArray[np.bool_]:
 
 def read_depth_tiff(path: Path | str) -> NDArray[np.float32]:
     """A single-channel float TIFF of depth in metres as (H, W) float32, with 0, negative and ±inf → NaN."""
-    p = Path(path)
-    if not p.is_file():
-        raise SampleError(p, "file not found")
+    p = _existing(path)
     img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise SampleError(p, "not a readable TIFF image")
@@ -201,12 +212,7 @@ def read_cornell_pcd(
     if depth not in PCD_DEPTHS:
         raise ValueError(f"pcd depth {depth!r} not in {PCD_DEPTHS}")
     p = Path(path)
-    if not p.is_file():
-        raise SampleError(p, "file not found")
-    try:
-        text = p.read_text(encoding="ascii")
-    except (OSError, UnicodeDecodeError) as e:
-        raise SampleError(p, f"not an ASCII PCD file ({e})") from None
+    text = _read_ascii(p, "an ASCII PCD file")
     lines = text.splitlines()
     fields: list[str] | None = None
     start = None
@@ -251,12 +257,7 @@ def read_cornell_pcd(
 def read_cornell_rectangles(path: Path | str) -> NDArray[np.float64]:
     """Rectangles (N, 5) from a Cornell ``cpos``/``cneg`` file; NaN rectangles skipped with a warning."""
     p = Path(path)
-    if not p.is_file():
-        raise SampleError(p, "file not found")
-    try:
-        raw = p.read_text(encoding="ascii").splitlines()
-    except (OSError, UnicodeDecodeError) as e:
-        raise SampleError(p, f"not a text file ({e})") from None
+    raw = _read_ascii(p).splitlines()
     lines = [(n + 1, s.split()) for n, s in enumerate(raw) if s.strip()]
     pts = []
     for n, parts in lines:
@@ -292,12 +293,7 @@ def read_cornell_rectangles(path: Path | str) -> NDArray[np.float64]:
 def read_jacquard_grasps(path: Path | str) -> NDArray[np.float64]:
     """Grasps (N, 5) in our convention from a Jacquard ``_grasps.txt`` (lines ``x;y;theta_deg;w;h``)."""
     p = Path(path)
-    if not p.is_file():
-        raise SampleError(p, "file not found")
-    try:
-        raw = p.read_text(encoding="ascii").splitlines()
-    except (OSError, UnicodeDecodeError) as e:
-        raise SampleError(p, f"not a text file ({e})") from None
+    raw = _read_ascii(p).splitlines()
     rows = []
     for n, s in enumerate(raw, start=1):
         if not s.strip():
@@ -352,10 +348,7 @@ def write_jacquard_sample(
     m = np.asarray(mask)
     if m.shape != (h, w):
         raise ValueError(f"mask must be ({h}, {w}) like rgb, got {m.shape}")
-    g = np.asarray(grasps, dtype=float)
-    g = np.zeros((0, 5)) if g.size == 0 else np.atleast_2d(g)
-    if g.ndim != 2 or g.shape[1] != 5:
-        raise ValueError(f"grasps must be (N, 5) rows of (u, v, theta, width, length), got {g.shape}")
+    g = _as_grasps(grasps)
     if not np.isfinite(g).all():
         raise ValueError("grasps must be finite")
     out = Path(directory)

@@ -21,22 +21,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from grasp_sim.networks.labels import rectangle_corners
+from grasp_sim.networks.labels import _as_grasps, rectangle_corners
 
 #: 30°, the angle tolerance of the rectangle metric (radians).
 ANGLE_THRESHOLD = math.pi / 6
 #: The IoU a correct rectangle must exceed.
 IOU_THRESHOLD = 0.25
-
-
-def _rows(grasps: ArrayLike) -> NDArray[np.float64]:
-    g = np.asarray(grasps, dtype=float)
-    if g.size == 0:
-        return np.zeros((0, 5))
-    g = np.atleast_2d(g)
-    if g.ndim != 2 or g.shape[1] != 5:
-        raise ValueError(f"rectangles must be (N, 5) rows of (u, v, theta, width, length), got shape {g.shape}")
-    return g
 
 
 def _row(rect: ArrayLike) -> NDArray[np.float64]:
@@ -118,7 +108,7 @@ def is_correct(
 ) -> bool:
     """Whether one predicted rectangle matches some ground truth (angle ≤ threshold and IoU > threshold)."""
     p = _row(pred)
-    for g in _rows(gts):
+    for g in _as_grasps(gts):
         if angle_diff(p[2], g[2]) <= angle_threshold + 1e-12 and rect_iou(p, g) > iou_threshold:
             return True
     return False
@@ -137,7 +127,7 @@ def top_k_correct(
         raise ValueError(f"k must be >= 1, got {k}")
     return any(
         is_correct(p, gts, angle_threshold=angle_threshold, iou_threshold=iou_threshold)
-        for p in _rows(preds_sorted)[:k]
+        for p in _as_grasps(preds_sorted)[:k]
     )
 
 
@@ -184,11 +174,11 @@ def evaluate(
         raise ValueError(f"k must be >= 1, got {k}")
     images = top1 = topk = no_pred = no_gt = 0
     for preds, gts in samples_predictions:
-        g = _rows(gts)
+        g = _as_grasps(gts)
         if len(g) == 0:
             no_gt += 1
             continue
-        p = _rows(preds)
+        p = _as_grasps(preds)
         images += 1
         if len(p) == 0:
             no_pred += 1
