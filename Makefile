@@ -14,7 +14,7 @@ BUDGET  ?= 360
 NETWORKS ?= efficient_grasp fagdnet ggcnn2 grconvnet3 improved_gcnn lrcnn rsconvnet
 export MUJOCO_GL ?= egl
 
-.PHONY: setup test bench bench-ci baseline assets lint speed sweep soak dataset train train-all table
+.PHONY: setup test bench bench-ci baseline assets lint speed sweep soak dataset train train-all train-default acceptance table
 
 setup:
 	python3 -m venv .venv
@@ -45,6 +45,15 @@ train-all:
 		$(PY) -m grasp_sim train --network $$n --data $(DATA) --out models/$$n --epochs 100 \
 			--time-budget $(BUDGET) --threads 2 --resume --quiet || exit 1; \
 	done
+
+# The default model of `make bench`: FAGD-Net, same data and settings as train-all, 5400 s (90 min) of training.
+train-default:
+	$(PY) -m grasp_sim train --network fagdnet --data $(DATA) --out models/fagdnet_long --epochs 200 \
+		--time-budget 5400 --threads 2 --resume --quiet
+
+# The default model against the heuristic, refinement on and off, single (24 x 9) and clutter (40 rounds).
+acceptance:
+	$(PY) benchmarks/default_model.py --workers $(WORKERS) --out $(OUT)/default_model
 
 table:
 	$(PY) benchmarks/model_table.py --data $(DATA) --workers $(WORKERS)

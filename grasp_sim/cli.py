@@ -85,6 +85,16 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def parse_suite_entry(entry: str) -> tuple[str, str, bool]:
+    """``protocol=policy`` or ``protocol=policy+refine`` (grasp refinement on) → (protocol, policy, refine)."""
+    proto, sep, policy = entry.partition("=")
+    refine = policy.endswith("+refine")
+    policy = policy.removesuffix("+refine")
+    if not sep or not proto or not policy:
+        raise ValueError(f"CI suite entry {entry!r} must be protocol=policy or protocol=policy+refine")
+    return proto, policy, refine
+
+
 def cmd_ci(args: argparse.Namespace) -> int:
     """The CI regression gate: a fixed small suite compared with a committed baseline."""
     from grasp_sim.bench.baseline import (
@@ -97,19 +107,20 @@ def cmd_ci(args: argparse.Namespace) -> int:
     from grasp_sim.bench.protocols import load_protocol
     from grasp_sim.bench.runner import run_protocol
 
-    suite = [s.split("=", 1) for s in args.suite]
+    suite = [parse_suite_entry(s) for s in args.suite]
     out = Path(args.out)
     records = []
     from dataclasses import replace
 
-    for proto_name, policy in suite:
-        # One name per protocol and policy, so their attempts (and baseline rows) stay apart.
+    for proto_name, policy, refine in suite:
+        # One name per protocol and policy (and refinement), so their attempts (and baseline rows) stay apart.
         pr = load_protocol(proto_name)
-        pr = replace(pr, name=f"{pr.name}.{policy.replace(':', '_').replace('/', '_')}")
+        tag = policy.replace(":", "_").replace("/", "_") + (".refine" if refine else "")
+        pr = replace(pr, name=f"{pr.name}.{tag}")
         d = out / pr.name
         if (d / "results.jsonl").exists():
             (d / "results.jsonl").unlink()
-        s = run_protocol(pr, policy, d, workers=args.workers, progress=not args.quiet, figures=0)
+        s = run_protocol(pr, policy, d, workers=args.workers, progress=not args.quiet, figures=0, refine=refine)
         records.extend(s.records)
     summary = summary_for_baseline(records)
     if args.update_baseline:
@@ -369,7 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--suite",
         nargs="+",
         default=["ci_single=oracle", "ci_single=heuristic", "ci_clutter=oracle"],
-        help="protocol=policy pairs",
+        help="protocol=policy pairs (protocol=policy+refine: with grasp refinement)",
     )
     c.add_argument("--workers", type=_positive_int, default=2)
     c.add_argument("--out", default="results/ci")

@@ -31,3 +31,17 @@ def test_existing_results_need_resume(tmp_path, capsys):
     (out / "results.jsonl").write_text("")
     assert main(["bench", "--protocol", "ci_single", "--policy", "oracle", "--out", str(out), "--quiet"]) == 2
     assert "--resume" in capsys.readouterr().err
+
+
+def test_ci_suite_entries_parse_refinement_and_reject_malformed():
+    from grasp_sim.cli import parse_suite_entry
+
+    assert parse_suite_entry("ci_single=oracle") == ("ci_single", "oracle", False)
+    assert parse_suite_entry("ci_clutter=network:models/a/b.pt+refine") == (
+        "ci_clutter",
+        "network:models/a/b.pt",
+        True,
+    )
+    for bad in ("ci_single", "=oracle", "ci_single=", "ci_single=+refine"):
+        with pytest.raises(ValueError, match="protocol=policy"):
+            parse_suite_entry(bad)

@@ -128,9 +128,7 @@ scalars = st.one_of(
 )
 junk = st.recursive(
     scalars,
-    lambda inner: st.one_of(
-        st.lists(inner, max_size=3), st.dictionaries(st.text(max_size=6), inner, max_size=3)
-    ),
+    lambda inner: st.one_of(st.lists(inner, max_size=3), st.dictionaries(st.text(max_size=6), inner, max_size=3)),
     max_leaves=6,
 )
 
@@ -656,6 +654,21 @@ def test_hostile_grasp_lists_plan_or_fail_cleanly(scene, output, gt):
             assert r.world.target_id == -1 or np.any(scene["obs"].rgbd.seg == r.world.target_id)
 
 
+def test_min_quality_turns_a_hopeless_peak_into_no_grasp(scene):
+    """A best peak at or below the policy's threshold is ``no_grasp`` (naming both numbers); above it, a grasp."""
+    q = np.zeros((16, 16), np.float32)
+    crop = CropTransform(300, 200, 64, 16)
+    q[8, 8] = 0.05
+    maps = GraspMaps(q, q * 0, q * 0 + 10, crop)
+    with pytest.raises(NoGraspError, match=r"above 0\.1 \(best 0\.05\)"):
+        plan_from_output(maps, scene["obs"], scene["gripper"], sigma=0.0, min_quality=0.1)
+    q[8, 8] = 0.5
+    p = plan_from_output(
+        GraspMaps(q, q * 0, q * 0 + 10, crop), scene["obs"], scene["gripper"], sigma=0.0, min_quality=0.1
+    )
+    assert isinstance(p, PlannedGrasp) and p.image.quality == pytest.approx(0.5)
+
+
 def test_named_hostile_outputs(scene):
     """The cases of the issue, one by one, with the error each must give."""
     q = np.zeros((16, 16), np.float32)
@@ -664,8 +677,8 @@ def test_named_hostile_outputs(scene):
     cases = [
         (GraspMaps(q * np.nan, q, q, crop), InvalidMapsError, "quality map has 256 non-finite"),
         (GraspMaps(q, q, q + np.inf, crop), InvalidMapsError, "width map has 256 non-finite"),
-        (GraspMaps(q * 0, q, q, crop), NoGraspError, "above zero"),
-        (GraspMaps(-q - 1, q, q, crop), NoGraspError, "above zero"),
+        (GraspMaps(q * 0, q, q, crop), NoGraspError, "quality map is above 0 "),
+        (GraspMaps(-q - 1, q, q, crop), NoGraspError, "quality map is above 0 "),
         (GraspMaps(q.astype(int), q, q, crop), InvalidMapsError, "quality map must be floating point"),
         (GraspMaps(q, q.astype(bool), q, crop), InvalidMapsError, "angle map must be floating point"),
         (GraspMaps(q, q, q.astype(complex), crop), InvalidMapsError, "width map must be floating point"),
@@ -711,7 +724,7 @@ HOSTILE = [
     ("nan", "policy_error", "non-finite"),
     ("int", "policy_error", "floating point"),
     ("outside", "no_grasp", "outside"),
-    ("zero", "no_grasp", "above zero"),
+    ("zero", "no_grasp", "quality map is above 0 "),
     ("far", "policy_error", "robot base"),
     ("image_grasps", "policy_error", "expected WorldGrasp"),
 ]

@@ -229,7 +229,12 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
             with _time_limit(task.attempt_timeout):
                 output = policy.predict(obs)
                 planned = plan_from_output(
-                    output, obs, st["gripper"], sigma=policy.selection_sigma, refine=task.refine
+                    output,
+                    obs,
+                    st["gripper"],
+                    sigma=policy.selection_sigma,
+                    refine=task.refine,
+                    min_quality=policy.min_quality,
                 )
         except _AttemptTimeout:
             planned = None

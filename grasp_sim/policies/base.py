@@ -38,6 +38,9 @@ class Policy(ABC):
     #: Gaussian sigma (map pixels) applied to the quality map before peak picking; 0 where the policy's own
     #: post-processing already smoothed it (networks).
     selection_sigma: float = 2.0
+    #: A peak whose (smoothed) quality is not above this is no grasp: the attempt is ``no_grasp`` (which ends a
+    #: round) instead of a grasp at a pixel the policy itself rates as hopeless.
+    min_quality: float = 0.0
 
     @abstractmethod
     def predict(self, obs: Observation) -> GraspMaps | list[WorldGrasp]:

@@ -42,6 +42,9 @@ class NetworkPolicy(Policy):
 
     #: postprocess() already smoothed the quality map with the spec's sigma: selection must not smooth again.
     selection_sigma = 0.0
+    #: Trained quality maps are ~1 on grasps and ~0 elsewhere; a best peak at or below this means the network
+    #: sees nothing graspable (an empty or out-of-view table) and the attempt is ``no_grasp``.
+    min_quality = 0.1
 
     def __init__(self, module: Any, spec: Any, crop: str = "workspace", top_n: int = 3, trained: bool = True):
         import torch
@@ -59,9 +62,7 @@ class NetworkPolicy(Policy):
         self._torch = torch
 
     @classmethod
-    def from_name(
-        cls, name: str, checkpoint: str | None = None, crop: str = "workspace", **kw: Any
-    ) -> NetworkPolicy:
+    def from_name(cls, name: str, checkpoint: str | None = None, crop: str = "workspace", **kw: Any) -> NetworkPolicy:
         """A registered network (or plug-in ``module:factory``), with weights from ``checkpoint`` if given.
 
         Without a checkpoint the network has its random initial weights: useful to check the plumbing, not to

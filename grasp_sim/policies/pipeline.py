@@ -43,11 +43,13 @@ def plan_from_output(
     top_k: int = 1,
     refine: bool = False,
     refine_k: int = 5,
+    min_quality: float = 0.0,
 ) -> PlannedGrasp:
     """Turn what a policy returned into the grasp to execute.
 
-    Maps: best-quality pixel(s) after smoothing, deprojected in order until one has valid depth; with
-    ``refine``, the top ``refine_k`` peaks (non-maximum suppressed) go through :func:`refine_grasp` first.
+    Maps: best-quality pixel(s) after smoothing (none when no peak is above ``min_quality``), deprojected in
+    order until one has valid depth; with ``refine``, the top ``refine_k`` peaks (non-maximum suppressed) go
+    through :func:`refine_grasp` first.
     World grasps (oracle): the first one (refinement does not apply).
 
     Malformed output (NaN/inf, wrong shapes or dtypes, a bad crop, a world grasp that is not finite or is far
@@ -60,9 +62,10 @@ def plan_from_output(
             raise NoGraspError("the policy returned no grasp candidates")
         return PlannedGrasp(validate_world_grasp(output[0], obs), None, None)
     maps = validate_maps(output)
-    cands = select_grasps(maps, k=max(top_k, refine_k if refine else 1), sigma=sigma)
+    cands = select_grasps(maps, k=max(top_k, refine_k if refine else 1), sigma=sigma, min_quality=min_quality)
     if not cands:
-        raise NoGraspError("no pixel of the quality map is above zero")
+        best = float(np.nanmax(maps.quality)) if maps.quality.size else float("nan")
+        raise NoGraspError(f"no pixel of the quality map is above {min_quality:g} (best {best:.3g})")
     if refine:
         from grasp_sim.grasping.refine import pixels_per_metre, refine_grasp
         from grasp_sim.policies.heuristic import height_map
