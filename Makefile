@@ -1,7 +1,10 @@
 # grasp_sim — every target wraps a command a user could type.
 PY      ?= .venv/bin/python
 SCENE   ?= clutter
-POLICY  ?= heuristic
+# The default policy: the shipped FAGD-Net (models/fagdnet_long), with grasp refinement (REFINE=1, the default for
+# network policies; REFINE=0 runs the raw network). POLICY=heuristic / oracle run the baselines (unrefined).
+POLICY  ?= network:models/fagdnet_long/fagdnet.pt
+REFINE  ?= $(if $(findstring network:,$(POLICY)),1,0)
 WORKERS ?= 2
 SEED    ?= 0
 TRIALS  ?=
@@ -26,9 +29,10 @@ setup:
 test:
 	$(PY) -m pytest -q
 
+RUN_TAG = $(subst /,_,$(subst :,_,$(POLICY)))$(if $(filter 1,$(REFINE)),-refine,)
 bench:
 	$(PY) -m grasp_sim bench --protocol $(SCENE) --policy $(POLICY) --workers $(WORKERS) --seed $(SEED) \
-		--out $(OUT)/$(SCENE)-$(POLICY) $(if $(TRIALS),--trials $(TRIALS),)
+		--out $(OUT)/$(SCENE)-$(RUN_TAG) $(if $(TRIALS),--trials $(TRIALS),) $(if $(filter 1,$(REFINE)),--refine,)
 
 sweep:
 	$(PY) -m grasp_sim sweep benchmarks/sweeps/$(SWEEP).toml --workers $(WORKERS) --out $(OUT)/sweeps/$(SWEEP) --resume

@@ -146,6 +146,11 @@ def write_card(weights: Path, table: list[str], rect: dict | None, args) -> None
     man = read_manifest(weights)
     t = man.get("training_data") or {}
     spec = man["spec"]
+    hist_path = weights.parent / "history.json"
+    run = ""
+    if hist_path.exists():
+        h = json.loads(hist_path.read_text())["history"]
+        run = f" The whole run: {len(h)} epochs, {sum(e['seconds'] for e in h):.0f} s (history.json)."
     if rect:
         acc = "; ".join(
             f"{d} depth: image-wise {_pct((r['image_wise'] or {}).get('top1'))}, object-wise "
@@ -163,9 +168,10 @@ def write_card(weights: Path, table: list[str], rect: dict | None, args) -> None
         f"- Training data: `{t.get('dataset')}` ({t.get('split')}, {t.get('images')} images; validation "
         f"{t.get('validation_images')}), {t.get('depth')} depth, view {t.get('view_px')} px, encoding "
         f"{t.get('encoding')}, loss {t.get('loss')}.",
-        f"- Budget: {t.get('time_budget_s')} s; trained {t.get('epochs_trained')} epochs ({t.get('images_seen')} "
-        f"images seen), {t.get('wall_s', 0):.0f} s of training; best epoch {t.get('best_epoch')} (by validation "
-        f"rectangle top-1); Adam lr {t.get('lr')}, batch {t.get('batch_size')}, seed {t.get('seed')}.",
+        f"- Budget: {t.get('time_budget_s')} s; these weights: {t.get('epochs_trained')} epochs "
+        f"({t.get('images_seen')} images seen), {t.get('wall_s', 0):.0f} s of training; best epoch "
+        f"{t.get('best_epoch')} (by validation rectangle top-1); Adam lr {t.get('lr')}, batch "
+        f"{t.get('batch_size')}, seed {t.get('seed')}.{run}",
         f"- Hardware: {t.get('hardware')}.",
         "- Reproduce: `make dataset` (about 20 min), then `make train-default` (the budget above).",
         f"- Rectangle accuracy: {acc}.",

@@ -27,6 +27,9 @@ def _int_at_least(minimum: int):
     return parse
 
 
+#: The shipped default model of ``make bench`` (relative to the repository root).
+DEFAULT_MODEL = "models/fagdnet_long/fagdnet.pt"
+
 _positive_int = _int_at_least(1)
 _nonneg_int = _int_at_least(0)
 
@@ -48,7 +51,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise UnknownNameError("policy", args.policy, [*POLICIES, "network:<name>", "<module>:<factory>"])
     out = Path(args.out or f"results/{protocol.name}-{args.policy.replace(':', '_')}")
     if args.policy == "heuristic":
-        print("policy: heuristic (depth-only classical baseline; the shipped networks in models/ do not beat it yet)")
+        print(f"policy: heuristic (the classical depth-only baseline; make bench runs {DEFAULT_MODEL} refined)")
     summary = run_protocol(
         protocol,
         args.policy,
@@ -379,7 +382,13 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument(
         "--suite",
         nargs="+",
-        default=["ci_single=oracle", "ci_single=heuristic", "ci_clutter=oracle"],
+        default=[
+            "ci_single=oracle",
+            "ci_single=heuristic",
+            "ci_clutter=oracle",
+            f"ci_single=network:{DEFAULT_MODEL}+refine",
+            f"ci_clutter=network:{DEFAULT_MODEL}+refine",
+        ],
         help="protocol=policy pairs (protocol=policy+refine: with grasp refinement)",
     )
     c.add_argument("--workers", type=_positive_int, default=2)

@@ -669,6 +669,15 @@ def test_min_quality_turns_a_hopeless_peak_into_no_grasp(scene):
     assert isinstance(p, PlannedGrasp) and p.image.quality == pytest.approx(0.5)
 
 
+def test_network_min_quality_is_checked_and_reported():
+    from grasp_sim.policies.network import NetworkPolicy
+
+    assert NetworkPolicy.from_name("ggcnn2", min_quality=0.3).describe()["min_quality"] == 0.3
+    for bad in (-0.1, 1.0, float("nan"), "0.1"):
+        with pytest.raises(ValueError, match="min_quality"):
+            NetworkPolicy.from_name("ggcnn2", min_quality=bad)
+
+
 def test_named_hostile_outputs(scene):
     """The cases of the issue, one by one, with the error each must give."""
     q = np.zeros((16, 16), np.float32)

@@ -43,10 +43,21 @@ class NetworkPolicy(Policy):
     #: postprocess() already smoothed the quality map with the spec's sigma: selection must not smooth again.
     selection_sigma = 0.0
     #: Trained quality maps are ~1 on grasps and ~0 elsewhere; a best peak at or below this means the network
-    #: sees nothing graspable (an empty or out-of-view table) and the attempt is ``no_grasp``.
-    min_quality = 0.1
+    #: sees nothing graspable (an empty or out-of-view table: ~0.007 there) and the attempt is ``no_grasp``.
+    #: Chosen on the development seed 7 (not the reported seed 0), refinement on: 0 / 0.02 / 0.05 / 0.1 gave
+    #: single 95.0 / 93.3 / 92.5 / 90.0% and clutter 80.7 / 84.3 / 83.6 / 83.0% (higher thresholds drop the
+    #: weak but real peaks on objects the dataset labels poorly: the mug, adv_c6).
+    min_quality = 0.02
 
-    def __init__(self, module: Any, spec: Any, crop: str = "workspace", top_n: int = 3, trained: bool = True):
+    def __init__(
+        self,
+        module: Any,
+        spec: Any,
+        crop: str = "workspace",
+        top_n: int = 3,
+        trained: bool = True,
+        min_quality: float | None = None,
+    ):
         import torch
 
         if crop not in CROP_POLICIES:
@@ -58,6 +69,10 @@ class NetworkPolicy(Policy):
         self.crop_policy = crop
         self.top_n = top_n
         self.trained = trained
+        if min_quality is not None:
+            if not (isinstance(min_quality, (int, float)) and 0.0 <= min_quality < 1.0):
+                raise ValueError(f"min_quality must be a number in [0, 1), got {min_quality!r}")
+            self.min_quality = float(min_quality)
         self.name = f"network:{spec.name}"
         self._torch = torch
 
@@ -83,6 +98,7 @@ class NetworkPolicy(Policy):
             **super().describe(),
             "spec": self.spec.to_dict(),
             "crop": self.crop_policy,
+            "min_quality": self.min_quality,
             "trained": self.trained,
         }
 
