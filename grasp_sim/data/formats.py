@@ -68,7 +68,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from grasp_sim.errors import GraspSimError
-from grasp_sim.networks.labels import _as_grasps, params_from_corners
+from grasp_sim.networks.labels import as_grasps, params_from_corners
 
 #: Image size of the Cornell dataset, (height, width).
 CORNELL_SHAPE = (480, 640)
@@ -348,7 +348,7 @@ def write_jacquard_sample(
     m = np.asarray(mask)
     if m.shape != (h, w):
         raise ValueError(f"mask must be ({h}, {w}) like rgb, got {m.shape}")
-    g = _as_grasps(grasps)
+    g = as_grasps(grasps)
     if not np.isfinite(g).all():
         raise ValueError("grasps must be finite")
     out = Path(directory)

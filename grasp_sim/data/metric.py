@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from grasp_sim.networks.labels import _as_grasps, rectangle_corners
+from grasp_sim.networks.labels import as_grasps, rectangle_corners
 
 #: 30°, the angle tolerance of the rectangle metric (radians).
 ANGLE_THRESHOLD = math.pi / 6
@@ -108,7 +108,7 @@ def is_correct(
 ) -> bool:
     """Whether one predicted rectangle matches some ground truth (angle ≤ threshold and IoU > threshold)."""
     p = _row(pred)
-    for g in _as_grasps(gts):
+    for g in as_grasps(gts):
         if angle_diff(p[2], g[2]) <= angle_threshold + 1e-12 and rect_iou(p, g) > iou_threshold:
             return True
     return False
@@ -127,7 +127,7 @@ def top_k_correct(
         raise ValueError(f"k must be >= 1, got {k}")
     return any(
         is_correct(p, gts, angle_threshold=angle_threshold, iou_threshold=iou_threshold)
-        for p in _as_grasps(preds_sorted)[:k]
+        for p in as_grasps(preds_sorted)[:k]
     )
 
 
@@ -174,11 +174,11 @@ def evaluate(
         raise ValueError(f"k must be >= 1, got {k}")
     images = top1 = topk = no_pred = no_gt = 0
     for preds, gts in samples_predictions:
-        g = _as_grasps(gts)
+        g = as_grasps(gts)
         if len(g) == 0:
             no_gt += 1
             continue
-        p = _as_grasps(preds)
+        p = as_grasps(preds)
         images += 1
         if len(p) == 0:
             no_pred += 1

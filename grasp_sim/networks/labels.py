@@ -43,7 +43,8 @@ def _pair(sigma: float | tuple[float, float]) -> tuple[float, float]:
     return float(sigma), float(sigma)
 
 
-def _as_grasps(grasps: ArrayLike) -> NDArray[np.float64]:
+def as_grasps(grasps: ArrayLike) -> NDArray[np.float64]:
+    """``grasps`` as an (N, 5) float array of (u, v, theta, width, length) rows (empty → (0, 5)); ValueError else."""
     g = np.asarray(grasps, dtype=float)
     if g.size == 0:
         return np.zeros((0, 5))
@@ -152,7 +153,7 @@ def encode_binary(
     cos2 = np.zeros((h, w), np.float32)
     sin2 = np.zeros((h, w), np.float32)
     wid = np.zeros((h, w), np.float32)
-    for g in _as_grasps(grasps):
+    for g in as_grasps(grasps):
         reg = _region(g, (h, w), fraction)
         if reg is None:
             continue
@@ -203,7 +204,7 @@ def gaussian_geometry(
     cos2 = np.zeros((h, w), np.float32)
     sin2 = np.zeros((h, w), np.float32)
     wid = np.zeros((h, w), np.float32)
-    for g in _as_grasps(grasps):
+    for g in as_grasps(grasps):
         reg = _region(g, (h, w), fraction)
         if reg is None:
             continue
