@@ -66,7 +66,8 @@ soak:
 	$(PY) benchmarks/soak.py --workers $(WORKERS) --out $(OUT)/soak
 
 bench-ci:
-	$(PY) -m grasp_sim ci --baseline benchmarks/baselines/ci.json --workers $(WORKERS) --out $(OUT)/ci
+	$(PY) -m grasp_sim ci --baseline benchmarks/baselines/ci.json --workers $(WORKERS) --out $(OUT)/ci \
+		--junit $(OUT)/ci/junit.xml
 
 baseline:
 	$(PY) -m grasp_sim ci --baseline benchmarks/baselines/ci.json --workers $(WORKERS) --out $(OUT)/ci --update-baseline

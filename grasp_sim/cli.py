@@ -11,6 +11,8 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from grasp_sim.errors import ConfigurationError  # noqa: E402
+
 
 def _int_at_least(minimum: int):
     """An argparse type: an integer >= ``minimum``, with a clear message otherwise."""
@@ -36,7 +38,6 @@ _nonneg_int = _int_at_least(0)
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from grasp_sim.bench.protocols import load_protocol
-    from grasp_sim.bench.report import write_report
     from grasp_sim.bench.runner import run_protocol
     from grasp_sim.policies import POLICIES
 
@@ -67,74 +68,167 @@ def cmd_bench(args: argparse.Namespace) -> int:
         attempt_timeout=args.attempt_timeout or None,
     )
     meta = {
-        "protocol": protocol.name,
-        "policy": args.policy,
-        "refinement": "on" if args.refine else "off",
-        "seed": protocol.seed,
-        "arm": protocol.arm,
-        "gripper": protocol.gripper,
-        "camera": protocol.camera,
         "workers": args.workers,
         "backend": args.backend,
         "wall time (s)": round(summary.wall_time, 1),
     }
-    report = write_report(summary.records, out, published=protocol.published or None, meta=meta)
-    from grasp_sim.bench.figures import save_per_object_bar_chart
-    from grasp_sim.bench.report import render_markdown
+    return _finish_run(summary, out, protocol, meta, args.max_error_share)
 
-    save_per_object_bar_chart(out / "per_object.png", report.per_object)
+
+def _finish_run(summary, out: Path, protocol, meta: dict, max_error_share: float) -> int:
+    """Write the reports of a finished run, print them, and say whether it measured anything: exit status 3
+    (:data:`~grasp_sim.bench.verdict.EXIT_MOSTLY_ERRORS`) when at least ``max_error_share`` of its attempts were
+    errors, with the most frequent messages on stderr."""
+    from grasp_sim.bench.figures import save_per_object_bar_chart
+    from grasp_sim.bench.report import build_report, render_markdown, write_report
+    from grasp_sim.bench.verdict import EXIT_MOSTLY_ERRORS
+
+    pre = build_report(summary.records, identity=summary.identity)
+    save_per_object_bar_chart(out / "per_object.png", pre.per_object)
+    report = write_report(
+        summary.records, out, published=protocol.published or None, meta=meta, identity=summary.identity,
+        max_error_share=max_error_share,
+    )
     print(render_markdown(report))
     print(f"results: {summary.results_path}  ({summary.rounds_run} rounds run, {summary.rounds_skipped} resumed)")
+    e = report.errors
+    if e is not None and e.mostly_errors:
+        counts = ", ".join(f"{k} {n}" for k, n in e.by_reason.items()) or "no attempts"
+        print(
+            f"error: {e.errors}/{e.attempts} attempts ended in errors ({counts}), at or above "
+            f"--max-error-share {e.max_share:g}: this run measured (mostly) nothing about the policy's grasps",
+            file=sys.stderr,
+        )
+        for reason in e.by_reason:
+            for text, n in report.messages.get(reason, []):
+                print(f"  {reason} ({n}x): {text}", file=sys.stderr)
+        return EXIT_MOSTLY_ERRORS
     return 0
 
 
 def parse_suite_entry(entry: str) -> tuple[str, str, bool]:
     """``protocol=policy`` or ``protocol=policy+refine`` (grasp refinement on) → (protocol, policy, refine)."""
     proto, sep, policy = entry.partition("=")
+    proto, policy = proto.strip(), policy.strip()
     refine = policy.endswith("+refine")
-    policy = policy.removesuffix("+refine")
+    policy = policy.removesuffix("+refine").strip()
     if not sep or not proto or not policy:
-        raise ValueError(f"CI suite entry {entry!r} must be protocol=policy or protocol=policy+refine")
+        raise ConfigurationError(f"CI suite entry {entry!r} must be protocol=policy or protocol=policy+refine")
     return proto, policy, refine
 
 
 def cmd_ci(args: argparse.Namespace) -> int:
-    """The CI regression gate: a fixed small suite compared with a committed baseline."""
-    from grasp_sim.bench.baseline import (
-        compare_to_baseline,
-        format_comparison,
-        load_baseline,
-        save_baseline,
-        summary_for_baseline,
-    )
-    from grasp_sim.bench.protocols import load_protocol
-    from grasp_sim.bench.runner import run_protocol
+    """The CI regression gate: a suite of protocol=policy entries compared with a baseline file.
 
-    suite = [parse_suite_entry(s) for s in args.suite]
-    out = Path(args.out)
-    records = []
+    Entries are keyed by protocol + policy identity (a checkpoint by its weights' sha256) + refinement. The
+    baseline and the trials/seed are checked before anything runs; ``--out`` gets each entry's run folder,
+    ``report.md`` and ``comparison.json``; ``--junit`` a JUnit XML file.
+    """
+    import re
+    import time
     from dataclasses import replace
 
-    for proto_name, policy, refine in suite:
-        # One name per protocol and policy (and refinement), so their attempts (and baseline rows) stay apart.
-        pr = load_protocol(proto_name)
-        tag = policy.replace(":", "_").replace("/", "_") + (".refine" if refine else "")
-        pr = replace(pr, name=f"{pr.name}.{tag}")
-        d = out / pr.name
-        if (d / "results.jsonl").exists():
-            (d / "results.jsonl").unlink()
-        s = run_protocol(pr, policy, d, workers=args.workers, progress=not args.quiet, figures=0, refine=refine)
-        records.extend(s.records)
-    summary = summary_for_baseline(records)
+    from grasp_sim.bench import baseline as bl
+    from grasp_sim.bench.protocols import load_protocol
+    from grasp_sim.bench.runner import run_protocol
+    from grasp_sim.policies import POLICIES
+
+    baseline_path = Path(args.baseline)
+    entries: list[tuple[bl.SuiteEntry, object]] = []
+    for spec in args.suite:
+        proto_name, policy, refine = parse_suite_entry(spec)
+        if ":" not in policy and policy not in POLICIES:
+            from grasp_sim.errors import UnknownNameError
+
+            raise UnknownNameError("policy", policy, [*POLICIES, "network:<name>", "<module>:<factory>"])
+        pr = load_protocol(proto_name).with_counts(args.trials)
+        if args.seed is not None:
+            pr = replace(pr, seed=args.seed)
+        entry = bl.SuiteEntry.of_protocol(pr, policy, refine)
+        dup = next((e for e, _ in entries if e.key == entry.key), None)
+        if dup is not None:
+            raise ConfigurationError(
+                f"CI suite entries {dup.label!r} and {entry.label!r} are the same policy on the same protocol "
+                f"({entry.key}); list it once"
+            )
+        entries.append((entry, pr))
+    make_target = (
+        bl.is_default_baseline(baseline_path)
+        and list(args.suite) == list(getattr(args, "default_suite", ()))
+        and args.trials is None
+        and args.seed is None
+    )
+    update_cmd = bl.update_command(args.baseline, args.suite, args.trials, args.seed, make_target=make_target)
+    baseline = None
+    if not args.update_baseline:  # a bad baseline or other trials/seed: refused before minutes of simulation
+        baseline = bl.load_baseline(baseline_path, update_command=update_cmd)
+        bl.check_settings(
+            [e for e, _ in entries],
+            baseline,
+            current_info={"trials": args.trials, "seed": args.seed},
+            where=f"baseline {baseline_path}",
+            update_command=update_cmd,
+        )
+
+    out = Path(args.out)
+    runs, run_dirs, used = [], {}, set()
+    t0 = time.perf_counter()
+    for entry, pr in entries:
+        tag = re.sub(r"[^A-Za-z0-9._+-]", "_", entry.policy) + (".refine" if entry.refine else "")
+        name, i = f"{pr.name}.{tag}", 2
+        while name in used:
+            name, i = f"{pr.name}.{tag}-{i}", i + 1
+        used.add(name)
+        d = out / name
+        for stale in ("results.jsonl", "run.json"):  # a fresh measurement: the folder's earlier results go
+            (d / stale).unlink(missing_ok=True)
+        s = run_protocol(pr, entry.policy, d, workers=args.workers, progress=not args.quiet, figures=0,
+                         refine=entry.refine)  # fmt: skip
+        runs.append((entry, s.records))
+        run_dirs[entry.key] = d
+    wall = time.perf_counter() - t0
+    summary = bl.summarize_suite(runs, trials=args.trials, seed=args.seed)
+    out.mkdir(parents=True, exist_ok=True)
+
     if args.update_baseline:
-        save_baseline(summary, args.baseline)
-        print(f"baseline written: {args.baseline}")
-        print(json.dumps(summary, indent=1)[:2000])
+        errored = bl.errored_entries(summary)
+        if errored:
+            for e in errored:
+                print(f"MEASURED NOTHING: {e.message}", file=sys.stderr)
+            print(f"baseline NOT written ({baseline_path}): a baseline of errored attempts gates nothing; fix the "
+                  "policy or the setup first", file=sys.stderr)  # fmt: skip
+            return 1
+        bl.save_baseline(summary, baseline_path)
+        report = bl.render_baseline_report(summary, baseline_path=baseline_path, run_dirs=run_dirs)
+        (out / "report.md").write_text(report, encoding="utf-8")
+        print(report)
+        if args.junit:
+            print("note: --junit is not written with --update-baseline (nothing was compared)")
+        print(f"baseline written: {baseline_path} (commit it); report: {out / 'report.md'}")
         return 0
-    comparison = compare_to_baseline(summary, load_baseline(args.baseline))
-    print(format_comparison(comparison, all_rows=True, update_command="make baseline"))
+
+    comparison = bl.compare_to_baseline(summary, baseline, update_command=update_cmd)
+    print(bl.format_comparison(comparison, all_rows=True, update_command=update_cmd))
+    report = bl.render_report(comparison, baseline_path=baseline_path, trials=args.trials, seed=args.seed,
+                              update_command=update_cmd, run_dirs=run_dirs)  # fmt: skip
+    (out / "report.md").write_text(report, encoding="utf-8")
+    data = bl.comparison_to_dict(comparison, baseline_path=baseline_path, trials=args.trials, seed=args.seed,
+                                 update_command=update_cmd)  # fmt: skip
+    (out / "comparison.json").write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    written = [out / "report.md", out / "comparison.json"]
+    if args.junit:
+        from grasp_sim.bench.junit import write_junit
+
+        props = {"baseline": baseline_path, "criterion": comparison.criterion, "alpha": comparison.alpha,
+                 "trials": args.trials, "seed": args.seed}  # fmt: skip
+        written.append(write_junit(comparison, args.junit, properties=props, time_s=wall, update_command=update_cmd))
+    print("written: " + ", ".join(str(p) for p in written))
     if not comparison.ok:
-        print("grasp success REGRESSED against the baseline", file=sys.stderr)
+        print(f"grasp success gate FAILED against the baseline {baseline_path}", file=sys.stderr)
+        for e in comparison.errored:
+            print(f"MEASURED NOTHING: {e.message}", file=sys.stderr)
+        if any(r.failed for r in comparison.rows):
+            print(f"if the change is intended, update the baseline: {update_cmd}", file=sys.stderr)
         return 1
     print("grasp success gate: OK")
     return 0
@@ -172,7 +266,7 @@ def _protocol_of(records, override: str | None):
         return load_protocol(override)
     names = sorted({r.protocol for r in records})
     if len(names) != 1:
-        raise ValueError(f"the run holds several protocols {names}: name one with --protocol")
+        raise ConfigurationError(f"the run holds several protocols {names}: name one with --protocol")
     try:
         return load_protocol(names[0])
     except UnknownNameError:
@@ -329,6 +423,16 @@ def cmd_protocols(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fraction(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a fraction in (0, 1], got {s!r}") from None
+    if not 0.0 < v <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a fraction in (0, 1], got {s!r}")
+    return v
+
+
 def _seconds(s: str) -> float:
     try:
         v = float(s)
@@ -374,28 +478,47 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.add_argument("--videos", type=_nonneg_int, default=0, help="rounds recorded as MP4 (side view) in OUT/videos")
     b.add_argument("--refine", action="store_true", help="refine the top-5 peaks on the depth image (reported as such)")
+    b.add_argument(
+        "--max-error-share",
+        type=_fraction,
+        default=0.5,
+        help="exit 3 when at least this share of attempts end in policy_error, policy_timeout, worker_crash, "
+        "unstable_sim or internal_error (default 0.5)",
+    )
     _add_backend_args(b)
     b.set_defaults(fn=cmd_bench)
 
-    c = sub.add_parser("ci", help="run the CI suite and compare with the committed baseline")
-    c.add_argument("--baseline", required=True)
+    c = sub.add_parser(
+        "ci", help="run a suite of protocol=policy entries and gate on grasp success against a baseline file"
+    )
+    ci_suite = [
+        "ci_single=oracle",
+        "ci_single=heuristic",
+        "ci_clutter=oracle",
+        f"ci_single=network:{DEFAULT_MODEL}+refine",
+        f"ci_clutter=network:{DEFAULT_MODEL}+refine",
+    ]
+    c.add_argument(
+        "--baseline",
+        required=True,
+        help="baseline JSON (the project's: benchmarks/baselines/ci.json); written with --update-baseline",
+    )
     c.add_argument(
         "--suite",
         nargs="+",
-        default=[
-            "ci_single=oracle",
-            "ci_single=heuristic",
-            "ci_clutter=oracle",
-            f"ci_single=network:{DEFAULT_MODEL}+refine",
-            f"ci_clutter=network:{DEFAULT_MODEL}+refine",
-        ],
-        help="protocol=policy pairs (protocol=policy+refine: with grasp refinement)",
+        default=ci_suite,
+        help="protocol=policy entries (protocol=policy+refine: with grasp refinement); default: the project's suite",
     )
+    c.add_argument(
+        "--trials", type=_positive_int, default=None, help="attempts per object (single) or rounds, for every entry"
+    )
+    c.add_argument("--seed", type=_nonneg_int, default=None, help="override every entry's protocol seed")
     c.add_argument("--workers", type=_positive_int, default=2)
-    c.add_argument("--out", default="results/ci")
-    c.add_argument("--update-baseline", action="store_true")
+    c.add_argument("--out", default="results/ci", help="run folders, report.md and comparison.json")
+    c.add_argument("--junit", default=None, metavar="FILE", help="also write the comparison as JUnit XML")
+    c.add_argument("--update-baseline", action="store_true", help="write the baseline from this run (no gate)")
     c.add_argument("--quiet", action="store_true")
-    c.set_defaults(fn=cmd_ci)
+    c.set_defaults(fn=cmd_ci, default_suite=ci_suite)
 
     sw = sub.add_parser("sweep", help="run a grid of policies x protocols x arm/gripper x noise (TOML file)")
     sw.add_argument("file", help="sweep TOML file (see grasp_sim/bench/sweep.py)")
@@ -481,7 +604,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return int(args.fn(args) or 0)
-    except (GraspSimError, FileExistsError, ValueError) as e:
+    except GraspSimError as e:  # anything else is a bug of ours: its traceback is shown
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

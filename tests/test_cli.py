@@ -28,7 +28,7 @@ def test_invalid_numbers_are_refused(flag, value, capsys):
 def test_existing_results_need_resume(tmp_path, capsys):
     out = tmp_path / "run"
     out.mkdir()
-    (out / "results.jsonl").write_text("")
+    (out / "results.jsonl").write_text('{"a": 1}\n')
     assert main(["bench", "--protocol", "ci_single", "--policy", "oracle", "--out", str(out), "--quiet"]) == 2
     assert "--resume" in capsys.readouterr().err
 

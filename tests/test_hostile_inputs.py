@@ -729,11 +729,11 @@ def test_named_hostile_outputs(scene):
 
 
 # ---------------------------------------------------------------------------------------------- through the runner
-HOSTILE = [
+HOSTILE = [  # the first is a valid answer (nothing graspable): the check before round 0 runs one call
+    ("zero", "no_grasp", "quality map is above 0 "),
     ("nan", "policy_error", "non-finite"),
     ("int", "policy_error", "floating point"),
     ("outside", "no_grasp", "outside"),
-    ("zero", "no_grasp", "quality map is above 0 "),
     ("far", "policy_error", "robot base"),
     ("image_grasps", "policy_error", "expected WorldGrasp"),
 ]

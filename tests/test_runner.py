@@ -99,11 +99,25 @@ def bad_policies():
     ],
 )
 def test_bad_policies_are_recorded_and_the_run_goes_on(tmp_path, bad_policies, policy, reason, text):
+    """Without the check before round 0 (``check=False``), each bad attempt is recorded with its reason."""
     pr = parse_protocol(dict(SMALL))
-    s = run_protocol(pr, policy, tmp_path / policy, workers=1, progress=False, figures=0)
+    s = run_protocol(pr, policy, tmp_path / policy, workers=1, progress=False, figures=0, check=False)
     assert len(s.records) == 4
     for r in s.records:
         assert r.outcome.reason == reason and text in r.outcome.message, r.outcome
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+@pytest.mark.parametrize("policy,text", [("raises", "network exploded"), ("nan_maps", "64 non-finite")])
+def test_a_policy_broken_on_the_first_capture_stops_the_run_before_any_round(
+    tmp_path, bad_policies, policy, text, workers
+):
+    from grasp_sim.errors import ConfigurationError
+
+    out = tmp_path / policy
+    with pytest.raises(ConfigurationError, match=text):
+        run_protocol(parse_protocol(dict(SMALL)), policy, out, workers=workers, progress=False, figures=0)
+    assert not (out / "results.jsonl").exists() and not (out / "run.json").exists()
 
 
 def test_protocol_files_parse_and_bad_ones_name_the_fault(tmp_path):

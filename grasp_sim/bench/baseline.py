@@ -1,14 +1,29 @@
 """CI regression gate on grasp success: a committed baseline of counts and a binomial comparison with it.
 
-A baseline file (JSON, written by :func:`save_baseline`) holds successes/attempts per protocol and per object
-within each protocol::
+**Entries.** A CI suite is a list of entries ``protocol=policy`` (``+refine``: grasp refinement on). An entry is
+keyed by what it measures, not by how the policy was spelled: ``protocol=<policy key>[+refine]``, where the
+policy key is :func:`grasp_sim.bench.identity.policy_key` (for a checkpoint ``network@sha256:<weights sha256>``,
+so ``network:tiny.pt``, ``network:./tiny.pt`` and a copy of the file elsewhere are one entry). The policy string
+as typed is kept beside the key, for display only.
 
-    {"format": 1, "criterion": "lifted",
-     "info": {"policies": [...], "refine": [...], "versions": [...]},
-     "protocols": {"single": {"successes": 45, "attempts": 50,
-                              "objects": {"banana": {"successes": 9, "attempts": 10}, ...}}, ...}}
+A baseline file (JSON, written by :func:`save_baseline`) holds, per entry, successes/attempts in total and per
+object, the effective trials (attempts per object for ``single``, rounds otherwise) and seed, and how many
+attempts errored::
 
-**Regression threshold.** A row (a protocol, or ``protocol/object``) *regressed* when its success rate dropped
+    {"format": 2, "criterion": "lifted",
+     "info": {"trials": null, "seed": null, "versions": ["0.1.0"]},
+     "entries": {"ci_single=oracle": {"protocol": "ci_single", "policy": "oracle", "policy_key": "oracle",
+                                      "refine": false, "trials": 4, "seed": 7, "successes": 24, "attempts": 24,
+                                      "errored": 0, "errors": {},
+                                      "objects": {"banana": {"successes": 4, "attempts": 4}, ...}}, ...}}
+
+``info.trials``/``info.seed`` are the ``--trials``/``--seed`` given when the baseline was made (null: the
+protocols' own). A run whose entries were measured with other trials or another seed than the baseline's is
+refused (:func:`check_settings`), naming both: seeded runs are compared count for count, and with other
+settings every row would merely be "changed". Format 1 files (rows keyed by the policy string as typed) are
+refused with the command that re-creates them.
+
+**Regression threshold.** A row (an entry, or ``entry/object``) *regressed* when its success rate dropped
 (current rate < baseline rate) **and** the one-sided pooled two-proportion z-test
 (:func:`grasp_sim.bench.stats.two_proportion_test`, H1: current < baseline) gives ``p < alpha``, with
 ``alpha = 0.01`` by default. With 50 attempts on both sides and a baseline of 45/50, 35/50 or fewer
@@ -17,16 +32,19 @@ row is tested at ``alpha`` (no correction for the number of rows: per-object row
 reach significance alone).
 
 A row of the baseline that the current run lacks is *missing* and also fails the gate (the suite no longer
-covers it). Since benchmark runs are seeded and deterministic, any difference in counts at all is flagged
-*changed*: not a failure, but a sign that behaviour moved and, if intended, that the baseline should be
-updated.
+covers it). An entry of the current run in which at least :data:`ERRORED_FRACTION` of the attempts errored
+(outcome reason in :data:`ERROR_REASONS`), or that recorded no attempt at all, *measured nothing* and fails the
+gate with its own message, whatever the baseline holds. Since benchmark runs are seeded and deterministic, any
+difference in counts at all is flagged *changed*: not a failure, but a sign that behaviour moved and, if
+intended, that the baseline should be updated.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from collections import defaultdict
+import shlex
+from collections import Counter, defaultdict
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,73 +53,204 @@ from typing import Any
 from grasp_sim.bench.report import CRITERIA, attempt_object
 from grasp_sim.bench.results import AttemptRecord
 from grasp_sim.bench.stats import two_proportion_test
-from grasp_sim.errors import GraspSimError
+from grasp_sim.errors import ConfigurationError, GraspSimError
 
-#: Version of the baseline file layout.
-BASELINE_FORMAT = 1
+#: Version of the baseline file layout (1: rows keyed by the policy string as typed; 2: by policy identity).
+BASELINE_FORMAT = 2
 #: Default significance level of the regression test.
 DEFAULT_ALPHA = 0.01
+#: Outcome reasons that mean the attempt measured nothing about grasping (the policy or the simulation failed).
+ERROR_REASONS: tuple[str, ...] = ("policy_error", "policy_timeout", "worker_crash", "unstable_sim")
+#: An entry with at least this fraction of errored attempts fails the gate.
+ERRORED_FRACTION = 0.5
+#: The project's committed baseline (``make bench-ci`` / ``make baseline``).
+DEFAULT_BASELINE = Path(__file__).resolve().parents[2] / "benchmarks" / "baselines" / "ci.json"
+#: Layout version of ``comparison.json``.
+COMPARISON_FORMAT = "grasp_sim.ci-comparison/1"
+#: Object name of an entry's own (all-objects) row in JUnit and ``comparison.json``.
+ALL_OBJECTS = "all"
 
 
 class BaselineError(GraspSimError, ValueError):
     """A malformed baseline (or current summary); the message names the file or the entry."""
 
 
-def summary_for_baseline(records: Iterable[AttemptRecord], criterion: str = "lifted") -> dict[str, Any]:
-    """Successes/attempts per protocol and per object in each protocol (the baseline file's content)."""
-    if criterion not in CRITERIA:
-        raise ValueError(f"unknown success criterion {criterion!r}; valid criteria: {', '.join(CRITERIA)}")
-    counts: dict[str, dict[str, list[int]]] = defaultdict(lambda: defaultdict(lambda: [0, 0]))
-    totals: dict[str, list[int]] = defaultdict(lambda: [0, 0])
-    policies, refine, versions = set(), set(), set()
+# ------------------------------------------------------------------------------------------------ entries
+def entry_key(protocol: str, policy_key: str, refine: bool) -> str:
+    """The key of a suite entry's rows: ``protocol=<policy key>`` (``+refine`` with refinement)."""
+    return f"{protocol}={policy_key}" + ("+refine" if refine else "")
+
+
+def entry_label(protocol: str, policy: str, refine: bool) -> str:
+    """The readable name of an entry: the suite syntax with the policy string as typed."""
+    return f"{protocol}={policy}" + ("+refine" if refine else "")
+
+
+@dataclass(frozen=True)
+class SuiteEntry:
+    """One ``protocol=policy[+refine]`` of a CI suite.
+
+    protocol: the protocol's name (as the records carry it). policy: the policy string as given.
+    policy_key: its identity (computed with :func:`grasp_sim.bench.identity.policy_key` when empty; reads and
+    hashes a checkpoint's weights). trials: attempts per object (single) or rounds; seed: the protocol's seed
+    (both as run; None when unknown).
+    """
+
+    protocol: str
+    policy: str
+    refine: bool = False
+    policy_key: str = ""
+    trials: int | None = None
+    seed: int | None = None
+
+    def __post_init__(self) -> None:
+        if not self.policy_key:
+            from grasp_sim.bench.identity import policy_key
+
+            object.__setattr__(self, "policy_key", policy_key(self.policy))
+
+    @property
+    def key(self) -> str:
+        return entry_key(self.protocol, self.policy_key, self.refine)
+
+    @property
+    def label(self) -> str:
+        return entry_label(self.protocol, self.policy, self.refine)
+
+    @classmethod
+    def of_protocol(cls, protocol: Any, policy: str, refine: bool = False) -> SuiteEntry:
+        """The entry running ``policy`` on a loaded :class:`~grasp_sim.bench.protocols.Protocol`."""
+        trials = protocol.attempts_per_object if protocol.scene == "single" else protocol.rounds
+        return cls(protocol.name, policy, refine, trials=trials, seed=protocol.seed)
+
+
+def _entry_summary(entry: SuiteEntry, records: Iterable[AttemptRecord], criterion: str) -> dict[str, Any]:
+    counts: dict[str, list[int]] = defaultdict(lambda: [0, 0])
+    errors: Counter[str] = Counter()
+    first_error = ""
     seen: set[str] = set()
+    versions = set()
     for r in records:
         if r.key in seen:
             continue
         seen.add(r.key)
         ok = int(r.outcome.placed if criterion == "placed" else r.outcome.lifted)
-        c = counts[r.protocol][attempt_object(r)]
+        c = counts[attempt_object(r)]
         c[0] += ok
         c[1] += 1
-        totals[r.protocol][0] += ok
-        totals[r.protocol][1] += 1
-        policies.add(r.policy)
-        refine.add(r.refine)
+        if r.outcome.reason in ERROR_REASONS:
+            errors[r.outcome.reason] += 1
+            if not first_error and r.outcome.message.strip():
+                first_error = f"{r.outcome.reason}: {r.outcome.message.strip().splitlines()[0][:300]}"
         if r.version:
             versions.add(r.version)
+    out: dict[str, Any] = {
+        "protocol": entry.protocol,
+        "policy": entry.policy,
+        "policy_key": entry.policy_key,
+        "refine": entry.refine,
+        "trials": entry.trials,
+        "seed": entry.seed,
+        "successes": sum(s for s, _ in counts.values()),
+        "attempts": sum(n for _, n in counts.values()),
+        "errored": sum(errors.values()),
+        "errors": dict(sorted(errors.items())),
+        "objects": {o: {"successes": s, "attempts": n} for o, (s, n) in sorted(counts.items())},
+    }
+    if first_error:
+        out["first_error"] = first_error
+    out["_versions"] = versions
+    return out
+
+
+def summarize_suite(
+    runs: Iterable[tuple[SuiteEntry, Iterable[AttemptRecord]]],
+    criterion: str = "lifted",
+    *,
+    trials: int | None = None,
+    seed: int | None = None,
+) -> dict[str, Any]:
+    """The baseline summary of a suite run: one table per entry, from that entry's records.
+
+    trials/seed: the ``--trials``/``--seed`` given to the run (None: the protocols' own), recorded in ``info``.
+    An entry listed without records is kept with 0 attempts (it measured nothing and fails the gate).
+    """
+    if criterion not in CRITERIA:
+        raise ValueError(f"unknown success criterion {criterion!r}; valid criteria: {', '.join(CRITERIA)}")
+    entries: dict[str, dict[str, Any]] = {}
+    versions: set[str] = set()
+    for entry, records in runs:
+        if entry.key in entries:
+            raise BaselineError(
+                f"suite entries {entries[entry.key]['policy']!r} and {entry.policy!r} on {entry.protocol} are the "
+                f"same policy ({entry.policy_key}{', refined' if entry.refine else ''}); list it once"
+            )
+        e = _entry_summary(entry, records, criterion)
+        versions |= e.pop("_versions")
+        entries[entry.key] = e
     return {
         "format": BASELINE_FORMAT,
         "criterion": criterion,
-        "info": {"policies": sorted(policies), "refine": sorted(refine), "versions": sorted(versions)},
-        "protocols": {
-            p: {
-                "successes": totals[p][0],
-                "attempts": totals[p][1],
-                "objects": {o: {"successes": s, "attempts": n} for o, (s, n) in sorted(counts[p].items())},
-            }
-            for p in sorted(totals)
-        },
+        "info": {"trials": trials, "seed": seed, "versions": sorted(versions)},
+        "entries": dict(sorted(entries.items())),
     }
 
 
+def summary_for_baseline(
+    records: Iterable[AttemptRecord],
+    criterion: str = "lifted",
+    *,
+    trials: int | None = None,
+    seed: int | None = None,
+) -> dict[str, Any]:
+    """A summary from records alone: entries grouped by protocol, policy identity and refinement (trials and
+    seed per entry unknown). :func:`summarize_suite` is what ``ci`` uses."""
+    groups: dict[tuple[str, str, bool], list[AttemptRecord]] = defaultdict(list)
+    for r in records:
+        groups[(r.protocol, r.policy, r.refine)].append(r)
+    keys: dict[str, str] = {}
+    merged: dict[str, tuple[SuiteEntry, list[AttemptRecord]]] = {}
+    for (proto, policy, refine), recs in sorted(groups.items()):
+        if policy not in keys:
+            keys[policy] = SuiteEntry(proto, policy).policy_key
+        e = SuiteEntry(proto, policy, refine, policy_key=keys[policy])
+        if e.key in merged:  # two spellings of one policy: one entry (the first spelling names it)
+            merged[e.key][1].extend(recs)
+        else:
+            merged[e.key] = (e, list(recs))
+    return summarize_suite(merged.values(), criterion, trials=trials, seed=seed)
+
+
+# ------------------------------------------------------------------------------------------------ files
 def save_baseline(summary: Mapping[str, Any], path: str | os.PathLike[str]) -> None:
     """Write a summary as a baseline file (pretty, sorted JSON, so diffs in review are readable)."""
-    _flatten(summary, "summary")  # validate before writing
+    _entries(summary, "summary")  # validate before writing
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    tmp.replace(path)
 
 
-def load_baseline(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Read and validate a baseline file."""
+def load_baseline(path: str | os.PathLike[str], update_command: str | None = None) -> dict[str, Any]:
+    """Read and validate a baseline file; update_command: the command that re-creates it, for the message on
+    an old-format file (default: a generic ``python -m grasp_sim ci ... --update-baseline``)."""
     path = Path(path)
+    cmd = update_command or f"python -m grasp_sim ci --baseline {shlex.quote(str(path))} --suite ... --update-baseline"
     try:
         summary = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise BaselineError(f"baseline file {path} does not exist") from None
+        raise BaselineError(f"baseline file {path} does not exist; create it with `{cmd}`") from None
     except (OSError, ValueError) as e:
         raise BaselineError(f"cannot read baseline file {path}: {e}") from None
-    _flatten(summary, str(path))
+    if isinstance(summary, Mapping) and summary.get("format", 1) != BASELINE_FORMAT:
+        old = summary.get("format", 1)
+        why = " (rows keyed by the policy string as typed)" if old == 1 else ""
+        raise BaselineError(
+            f"baseline file {path} has format {old!r}{why}; this version reads format {BASELINE_FORMAT} (rows keyed "
+            f"by protocol + policy identity): re-create it with `{cmd}`"
+        )
+    _entries(summary, str(path))
     return summary
 
 
@@ -115,33 +264,131 @@ def _counts(entry: Any, where: str) -> tuple[int, int]:
     return s, n
 
 
-def _flatten(summary: Any, where: str) -> dict[str, tuple[int, int]]:
-    """``{"protocol": (s, n), "protocol/object": (s, n)}`` from a summary; validates it."""
-    if not isinstance(summary, Mapping) or not isinstance(summary.get("protocols"), Mapping):
-        raise BaselineError(f"{where}: not a baseline summary (no 'protocols' table)")
-    if summary.get("format", BASELINE_FORMAT) != BASELINE_FORMAT:
-        raise BaselineError(f"{where}: baseline format {summary.get('format')!r}, expected {BASELINE_FORMAT}")
+@dataclass(frozen=True)
+class _Entry:
+    key: str
+    label: str
+    meta: dict[str, Any]
+    total: tuple[int, int]
+    objects: dict[str, tuple[int, int]]
+
+
+def _entries(summary: Any, where: str) -> dict[str, _Entry]:
+    """The entries of a summary, validated."""
+    if not isinstance(summary, Mapping):
+        raise BaselineError(f"{where}: not a baseline summary (a JSON object expected)")
+    if summary.get("format", 1) != BASELINE_FORMAT:
+        raise BaselineError(f"{where}: baseline format {summary.get('format', 1)!r}, expected {BASELINE_FORMAT}")
+    if not isinstance(summary.get("entries"), Mapping):
+        raise BaselineError(f"{where}: not a baseline summary (no 'entries' table)")
     if summary.get("criterion", "lifted") not in CRITERIA:
         raise BaselineError(f"{where}: unknown criterion {summary.get('criterion')!r}")
-    flat: dict[str, tuple[int, int]] = {}
-    for p, entry in summary["protocols"].items():
-        flat[p] = _counts(entry, f"{where}: protocol {p!r}")
-        for o, oentry in (entry.get("objects") or {}).items():
-            flat[f"{p}/{o}"] = _counts(oentry, f"{where}: protocol {p!r}, object {o!r}")
-    return flat
+    out: dict[str, _Entry] = {}
+    for key, e in summary["entries"].items():
+        w = f"{where}: entry {key!r}"
+        if not isinstance(e, Mapping):
+            raise BaselineError(f"{w}: a table expected")
+        for k, types in (("protocol", str), ("policy", str), ("policy_key", str), ("refine", bool)):
+            if not isinstance(e.get(k), types):
+                raise BaselineError(f"{w}: needs {k!r} ({types.__name__})")
+        if entry_key(e["protocol"], e["policy_key"], e["refine"]) != key:
+            raise BaselineError(
+                f"{w}: key does not match its protocol/policy_key/refine "
+                f"({entry_key(e['protocol'], e['policy_key'], e['refine'])!r})"
+            )
+        for k in ("trials", "seed", "errored"):
+            v = e.get(k)
+            if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 0):
+                raise BaselineError(f"{w}: {k!r} must be an integer >= 0 or null, got {v!r}")
+        objects = e.get("objects") or {}
+        if not isinstance(objects, Mapping):
+            raise BaselineError(f"{w}: 'objects' must be a table")
+        out[key] = _Entry(
+            key,
+            entry_label(e["protocol"], e["policy"], e["refine"]),
+            dict(e),
+            _counts(e, w),
+            {o: _counts(oe, f"{w}, object {o!r}") for o, oe in objects.items()},
+        )
+    return out
 
 
+# ------------------------------------------------------------------------------------------------ settings
+def _settings(trials: Any, seed: Any) -> str:
+    return f"trials {'-' if trials is None else trials}, seed {'-' if seed is None else seed}"
+
+
+def _flags(info: Mapping[str, Any]) -> str:
+    parts = [f"--trials {info['trials']}" if info.get("trials") is not None else "no --trials"]
+    parts.append(f"--seed {info['seed']}" if info.get("seed") is not None else "no --seed")
+    return ", ".join(parts)
+
+
+def settings_mismatches(
+    current: Mapping[str, Mapping[str, Any]], baseline: Mapping[str, Mapping[str, Any]]
+) -> list[str]:
+    """``"<entry>: baseline trials 4, seed 7; this run trials 1, seed 7"`` for every entry on both sides whose
+    effective trials or seed differ (entries given as ``{key: {"trials", "seed", ...}}``)."""
+    out = []
+    for key in sorted(current.keys() & baseline.keys()):
+        c, b = current[key], baseline[key]
+        differ = [k for k in ("trials", "seed") if b.get(k) is not None and c.get(k) is not None and b[k] != c[k]]
+        if differ:
+            label = entry_label(c["protocol"], c["policy"], c["refine"]) if "policy" in c else key
+            out.append(f"{label}: baseline {_settings(b.get('trials'), b.get('seed'))}; "
+                       f"this run {_settings(c.get('trials'), c.get('seed'))}")  # fmt: skip
+    return out
+
+
+def check_settings(
+    current: Mapping[str, Any] | Sequence[SuiteEntry],
+    baseline: Mapping[str, Any],
+    *,
+    current_info: Mapping[str, Any] | None = None,
+    where: str = "baseline",
+    update_command: str | None = None,
+) -> None:
+    """Raise :class:`BaselineError` when an entry of the current run (a summary, or the suite's entries before
+    running) was measured with other trials/seed than the same entry of the baseline; the message names both
+    (and the ``--trials``/``--seed`` each side was given)."""
+    if isinstance(current, Mapping):
+        cur = {k: v for k, v in current.get("entries", {}).items()}
+        info = current_info if current_info is not None else current.get("info") or {}
+    else:
+        cur = {e.key: {"protocol": e.protocol, "policy": e.policy, "refine": e.refine, "trials": e.trials,
+                       "seed": e.seed} for e in current}  # fmt: skip
+        info = current_info or {}
+    diff = settings_mismatches(cur, baseline.get("entries", {}))
+    if not diff:
+        return
+    binfo = baseline.get("info") or {}
+    fix = f"rerun with the baseline's settings ({_flags(binfo)})"
+    if update_command:
+        fix += f", or re-create the baseline with `{update_command}`"
+    n = f"{len(diff)} entr{'y' if len(diff) == 1 else 'ies'}"
+    raise BaselineError(
+        f"{where} was measured with other trials/seed than this run ({n};"
+        f" baseline made with {_flags(binfo)}, this run with {_flags(info)}):\n  "
+        + "\n  ".join(diff)
+        + f"\nseeded runs are compared count for count; {fix}"
+    )
+
+
+# ------------------------------------------------------------------------------------------------ comparison
 @dataclass(frozen=True)
 class BaselineRow:
-    """One protocol (``name = protocol``) or object (``name = protocol/object``) compared with the baseline.
+    """One entry (``object is None``) or one object of an entry compared with the baseline.
 
-    delta: current rate - baseline rate (None when either side is absent or empty). p_value: one-sided
-    probability of a drop this large by chance (None when not tested). regressed: significant drop (see the
-    module docstring). changed: counts differ at all. missing: in the baseline, not in the current run.
-    new: in the current run, not in the baseline.
+    entry: the entry's key (protocol + policy identity + refine); label: its readable name (the current run's
+    spelling of the policy when the entry ran). delta: current rate - baseline rate (None when either side is
+    absent or empty). p_value: one-sided probability of a drop this large by chance (None when not tested).
+    regressed: significant drop (see the module docstring). changed: counts differ at all. missing: in the
+    baseline, not in the current run. new: in the current run, not in the baseline.
     """
 
-    name: str
+    entry: str
+    label: str
+    object: str | None
     baseline_successes: int | None
     baseline_attempts: int | None
     current_successes: int | None
@@ -154,6 +401,16 @@ class BaselineRow:
     new: bool = False
 
     @property
+    def name(self) -> str:
+        """The display name: ``label`` or ``label/object``."""
+        return self.label if self.object is None else f"{self.label}/{self.object}"
+
+    @property
+    def key(self) -> str:
+        """The machine key: ``entry`` or ``entry/object``."""
+        return self.entry if self.object is None else f"{self.entry}/{self.object}"
+
+    @property
     def status(self) -> str:
         if self.regressed:
             return "REGRESSED"
@@ -163,15 +420,49 @@ class BaselineRow:
             return "new"
         return "changed" if self.changed else "same"
 
+    @property
+    def failed(self) -> bool:
+        return self.regressed or self.missing
+
+
+@dataclass(frozen=True)
+class ErroredEntry:
+    """An entry of the current run that measured (next to) nothing: most attempts errored, or none ran."""
+
+    entry: str
+    label: str
+    errored: int
+    attempts: int
+    errors: dict[str, int]
+    first_error: str = ""
+
+    @property
+    def message(self) -> str:
+        if self.attempts == 0:
+            return f"{self.label}: no attempt was recorded; the entry measured nothing"
+        reasons = ", ".join(f"{k} {v}" for k, v in sorted(self.errors.items(), key=lambda kv: -kv[1]))
+        text = (
+            f"{self.label}: {self.errored} of {self.attempts} attempts errored ({reasons}); the entry measured "
+            "nothing about grasping"
+        )
+        return text + (f" (first error: {self.first_error})" if self.first_error else "")
+
 
 @dataclass(frozen=True)
 class Comparison:
-    """The result of :func:`compare_to_baseline`; ``ok`` is what CI gates on."""
+    """The result of :func:`compare_to_baseline`; ``ok`` is what CI gates on.
+
+    entries: the current run's entries (key → their table: protocol, policy, policy_key, refine, trials, seed,
+    counts); baseline_entries: the baseline's.
+    """
 
     rows: list[BaselineRow]
     alpha: float
     criterion: str
     notes: list[str] = field(default_factory=list)
+    errored: list[ErroredEntry] = field(default_factory=list)
+    entries: dict[str, dict[str, Any]] = field(default_factory=dict)
+    baseline_entries: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def regressions(self) -> list[BaselineRow]:
@@ -179,65 +470,129 @@ class Comparison:
 
     @property
     def ok(self) -> bool:
-        """No row regressed and none of the baseline's rows is missing."""
-        return not any(r.regressed or r.missing for r in self.rows)
+        """No row regressed, none of the baseline's rows is missing, no entry mostly errored."""
+        return not any(r.failed for r in self.rows) and not self.errored
 
     @property
     def changed(self) -> bool:
         """Any count differs from the baseline (seeded runs should reproduce it exactly)."""
         return any(r.changed for r in self.rows)
 
+    def errored_entry(self, key: str) -> ErroredEntry | None:
+        return next((e for e in self.errored if e.entry == key), None)
+
+
+def errored_entries(summary: Mapping[str, Any]) -> list[ErroredEntry]:
+    """The entries of a summary in which at least :data:`ERRORED_FRACTION` of the attempts errored (or none
+    ran)."""
+    out = []
+    for key, e in _entries(summary, "summary").items():
+        n, k = e.total[1], int(e.meta.get("errored") or 0)
+        if n == 0 or k >= ERRORED_FRACTION * n:
+            out.append(ErroredEntry(key, e.label, k, n, dict(e.meta.get("errors") or {}),
+                                    str(e.meta.get("first_error") or "")))  # fmt: skip
+    return out
+
+
+def _row(entry: str, label: str, obj: str | None, b: tuple[int, int] | None, c: tuple[int, int] | None,
+         alpha: float) -> BaselineRow:  # fmt: skip
+    if b is None or c is None:
+        return BaselineRow(
+            entry, label, obj,
+            baseline_successes=b[0] if b else None, baseline_attempts=b[1] if b else None,
+            current_successes=c[0] if c else None, current_attempts=c[1] if c else None,
+            delta=None, p_value=None, regressed=False, changed=True, missing=c is None, new=b is None,
+        )  # fmt: skip
+    (bs, bn), (cs, cn) = b, c
+    if not bn or not cn:
+        return BaselineRow(entry, label, obj, bs, bn, cs, cn, None, None, False, changed=(bs, bn) != (cs, cn))
+    delta = cs / cn - bs / bn
+    p = two_proportion_test(bs, bn, cs, cn)
+    regressed = delta < 0 and p < alpha
+    return BaselineRow(entry, label, obj, bs, bn, cs, cn, delta, p, regressed, changed=(bs, bn) != (cs, cn))
+
 
 def compare_to_baseline(
     current: Mapping[str, Any] | Iterable[AttemptRecord],
     baseline: Mapping[str, Any],
     alpha: float = DEFAULT_ALPHA,
+    *,
+    update_command: str | None = None,
 ) -> Comparison:
     """Compare a current summary (or the records themselves) with a baseline summary.
 
-    Rows: every protocol, then its objects, in sorted order, over the union of both sides.
+    Rows: every entry, then its objects, over the union of both sides, sorted by entry label. Raises
+    :class:`BaselineError` for summaries with other criteria, or entries measured with other trials/seed
+    (:func:`check_settings`; update_command goes into that message).
     """
     if not 0.0 < alpha < 1.0:
-        raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+        raise ConfigurationError(f"alpha must be in (0, 1), got {alpha}")
     if not isinstance(current, Mapping):
         current = summary_for_baseline(current, criterion=str(baseline.get("criterion", "lifted")))
-    cur = _flatten(current, "current summary")
-    base = _flatten(baseline, "baseline")
+    cur = _entries(current, "current summary")
+    base = _entries(baseline, "baseline")
     crit_cur, crit_base = current.get("criterion", "lifted"), baseline.get("criterion", "lifted")
     if crit_cur != crit_base:
         raise BaselineError(f"criterion differs: current {crit_cur!r}, baseline {crit_base!r}")
+    check_settings(current, baseline, update_command=update_command)
     notes = []
-    info_cur, info_base = current.get("info") or {}, baseline.get("info") or {}
-    for key in ("policies", "refine"):
-        if key in info_cur and key in info_base and info_cur[key] != info_base[key]:
-            notes.append(f"{key} differ: current {info_cur[key]}, baseline {info_base[key]}")
+    vc = (current.get("info") or {}).get("versions")
+    vb = (baseline.get("info") or {}).get("versions")
+    if vc and vb and vc != vb:
+        notes.append(f"grasp_sim versions differ: current {vc}, baseline {vb}")
+    for key in cur.keys() & base.keys():
+        if cur[key].meta["policy"] != base[key].meta["policy"]:
+            notes.append(
+                f"{cur[key].label}: the baseline ran this policy as {base[key].meta['policy']!r} (same identity "
+                f"{cur[key].meta['policy_key']})"
+            )
 
     rows = []
-    for name in sorted(cur.keys() | base.keys(), key=lambda k: (k.split("/")[0], "/" in k, k)):
-        b, c = base.get(name), cur.get(name)
-        if b is None or c is None:
-            rows.append(
-                BaselineRow(
-                    name,
-                    baseline_successes=b[0] if b else None,
-                    baseline_attempts=b[1] if b else None,
-                    current_successes=c[0] if c else None,
-                    current_attempts=c[1] if c else None,
-                    delta=None,
-                    p_value=None,
-                    regressed=False,
-                    changed=True,
-                    missing=c is None,
-                    new=b is None,
-                )
-            )
-            continue
-        (bs, bn), (cs, cn) = b, c
-        delta = cs / cn - bs / bn if bn and cn else None
-        p = two_proportion_test(bs, bn, cs, cn)
-        regressed = delta is not None and delta < 0 and p < alpha
-        rows.append(BaselineRow(name, bs, bn, cs, cn, delta, p, regressed, changed=(bs, bn) != (cs, cn)))
-    return Comparison(rows, alpha, str(crit_base), notes)
+    keys = sorted(cur.keys() | base.keys(), key=lambda k: ((cur.get(k) or base[k]).label, k))
+    for key in keys:
+        c_e, b_e = cur.get(key), base.get(key)
+        label = (c_e or b_e).label  # type: ignore[union-attr]
+        rows.append(_row(key, label, None, b_e.total if b_e else None, c_e.total if c_e else None, alpha))
+        c_obj, b_obj = (c_e.objects if c_e else {}), (b_e.objects if b_e else {})
+        for o in sorted(c_obj.keys() | b_obj.keys()):
+            rows.append(_row(key, label, o, b_obj.get(o), c_obj.get(o), alpha))
+    return Comparison(
+        rows,
+        alpha,
+        str(crit_base),
+        sorted(notes),
+        errored_entries(current),
+        {k: dict(e.meta) for k, e in cur.items()},
+        {k: dict(e.meta) for k, e in base.items()},
+    )
+
+
+# ------------------------------------------------------------------------------------------------ output
+def is_default_baseline(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` is the project's committed baseline (``benchmarks/baselines/ci.json``)."""
+    try:
+        return Path(path).resolve() == DEFAULT_BASELINE
+    except OSError:
+        return False
+
+
+def update_command(
+    baseline: str | os.PathLike[str],
+    suite: Sequence[str],
+    trials: int | None = None,
+    seed: int | None = None,
+    *,
+    make_target: bool = False,
+) -> str:
+    """The command that re-creates ``baseline`` from this suite: ``make baseline`` when make_target (the
+    project's baseline with its default suite), else ``python -m grasp_sim ci --baseline FILE --suite ...
+    [--trials N] [--seed S] --update-baseline``."""
+    if make_target:
+        return "make baseline"
+    argv = ["python", "-m", "grasp_sim", "ci", "--baseline", str(baseline), "--suite", *suite]
+    argv += ["--trials", str(trials)] if trials is not None else []
+    argv += ["--seed", str(seed)] if seed is not None else []
+    return shlex.join([*argv, "--update-baseline"])
 
 
 def _sn(s: int | None, n: int | None) -> str:
@@ -246,8 +601,17 @@ def _sn(s: int | None, n: int | None) -> str:
     return f"{s}/{n} ({100.0 * s / n:.1f}%)" if n else f"{s}/{n}"
 
 
+def _md_table(headers: Sequence[str], table: Sequence[Sequence[str]]) -> list[str]:
+    widths = [max(len(h), *(len(t[i]) for t in table)) if table else len(h) for i, h in enumerate(headers)]
+    lines = ["| " + " | ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True)) + " |"]
+    lines.append("|" + "|".join("-" * (w + 2) for w in widths) + "|")
+    lines += ["| " + " | ".join(x.ljust(w) for x, w in zip(t, widths, strict=True)) + " |" for t in table]
+    return lines
+
+
 def format_comparison(c: Comparison, all_rows: bool = False, update_command: str | None = None) -> str:
-    """A Markdown table of the rows that differ from the baseline (all with ``all_rows``), and a verdict."""
+    """A Markdown table of the rows that differ from the baseline (all with ``all_rows``), and a verdict; the
+    update hint (``update_command``) is given when counts changed or the gate failed."""
     rows: Sequence[BaselineRow] = c.rows if all_rows else [r for r in c.rows if r.changed]
     lines = []
     if rows:
@@ -262,15 +626,12 @@ def format_comparison(c: Comparison, all_rows: bool = False, update_command: str
             ]
             for r in rows
         ]
-        headers = ["Name", "Baseline", "Current", "Delta", "p (drop)", "Status"]
-        widths = [max(len(h), *(len(t[i]) for t in table)) for i, h in enumerate(headers)]
-        lines.append("| " + " | ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True)) + " |")
-        lines.append("|" + "|".join("-" * (w + 2) for w in widths) + "|")
-        lines += ["| " + " | ".join(x.ljust(w) for x, w in zip(t, widths, strict=True)) + " |" for t in table]
+        lines += _md_table(["Name", "Baseline", "Current", "Delta", "p (drop)", "Status"], table)
         lines.append("")
     else:
         lines += ["No differences from the baseline.", ""]
     lines += [f"Note: {n}" for n in c.notes]
+    lines += [f"MEASURED NOTHING: {e.message}" for e in c.errored]
     n_reg = len(c.regressions)
     n_miss = sum(r.missing for r in c.rows)
     if c.ok:
@@ -278,12 +639,176 @@ def format_comparison(c: Comparison, all_rows: bool = False, update_command: str
     else:
         parts = [f"{n_reg} regression(s)"] if n_reg else []
         parts += [f"{n_miss} baseline row(s) missing"] if n_miss else []
+        parts += [f"{len(c.errored)} entr{'y' if len(c.errored) == 1 else 'ies'} mostly errored"] if c.errored else []
         verdict = f"FAILED: {', '.join(parts)} (one-sided two-proportion test, alpha = {c.alpha:g})."
     lines.append(verdict)
+    hint = f" with `{update_command}`" if update_command else ""
+    if c.errored:
+        lines.append(
+            "An entry whose attempts mostly errored measured nothing: fix the policy or the setup (updating the "
+            "baseline does not make it pass)."
+        )
     if c.changed:
-        hint = f" with `{update_command}`" if update_command else ""
         lines.append(
             "Counts differ from the baseline; runs are seeded and deterministic, so behaviour changed. "
             f"If the change is intended, update the baseline{hint}."
         )
+    elif not c.ok and update_command and any(r.failed for r in c.rows):
+        lines.append(f"If the change is intended, update the baseline{hint}.")
     return "\n".join(lines) + "\n"
+
+
+def _entry_table(entries: Mapping[str, Mapping[str, Any]], run_dirs: Mapping[str, Any] | None) -> list[str]:
+    headers = ["Entry", "Protocol", "Policy", "Policy key", "Refine", "Trials", "Seed", "Errored"]
+    headers += ["Run folder"] if run_dirs else []
+    table = []
+    for key, e in entries.items():
+        row = [
+            entry_label(e["protocol"], e["policy"], e["refine"]),
+            e["protocol"],
+            e["policy"],
+            e["policy_key"],
+            "on" if e["refine"] else "off",
+            "-" if e.get("trials") is None else str(e["trials"]),
+            "-" if e.get("seed") is None else str(e["seed"]),
+            f"{e.get('errored', 0)}/{e.get('attempts', 0)}",
+        ]
+        if run_dirs:
+            row.append(str(run_dirs.get(key, "-")))
+        table.append(row)
+    return _md_table(headers, table)
+
+
+def render_report(
+    c: Comparison,
+    *,
+    baseline_path: str | os.PathLike[str],
+    trials: int | None = None,
+    seed: int | None = None,
+    update_command: str | None = None,
+    run_dirs: Mapping[str, Any] | None = None,
+) -> str:
+    """``report.md`` of a ``ci`` run: the settings, each entry (protocol, policy, policy key, refine, trials,
+    seed), the comparison with every row, and the verdict."""
+    lines = [
+        "# CI gate on grasp success",
+        "",
+        f"- baseline: `{baseline_path}`",
+        f"- criterion: {c.criterion}; regression: one-sided two-proportion test, alpha = {c.alpha:g}",
+        f"- --trials: {'(protocol default)' if trials is None else trials}; "
+        f"--seed: {'(protocol default)' if seed is None else seed}",
+        f"- verdict: {'OK' if c.ok else 'FAILED'}",
+        "",
+        "## Entries",
+        "",
+        *_entry_table(c.entries, run_dirs),
+        "",
+        "## Comparison with the baseline",
+        "",
+        format_comparison(c, all_rows=True, update_command=update_command).rstrip("\n"),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def render_baseline_report(summary: Mapping[str, Any], *, baseline_path: str | os.PathLike[str],
+                           run_dirs: Mapping[str, Any] | None = None) -> str:  # fmt: skip
+    """``report.md`` of a ``ci --update-baseline`` run: the entries and the counts written."""
+    entries = {k: dict(e.meta) for k, e in _entries(summary, "summary").items()}
+    info = summary.get("info") or {}
+    table = []
+    for e in _entries(summary, "summary").values():
+        table.append([e.label, _sn(*e.total)])
+        table += [[f"{e.label}/{o}", _sn(*sn)] for o, sn in sorted(e.objects.items())]
+    lines = [
+        "# CI baseline written",
+        "",
+        f"- baseline: `{baseline_path}`",
+        f"- criterion: {summary.get('criterion', 'lifted')}",
+        f"- --trials: {'(protocol default)' if info.get('trials') is None else info['trials']}; "
+        f"--seed: {'(protocol default)' if info.get('seed') is None else info['seed']}",
+        "",
+        "## Entries",
+        "",
+        *_entry_table(entries, run_dirs),
+        "",
+        "## Counts",
+        "",
+        *_md_table(["Name", "Successes"], table),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def comparison_to_dict(
+    c: Comparison,
+    *,
+    baseline_path: str | os.PathLike[str] | None = None,
+    trials: int | None = None,
+    seed: int | None = None,
+    update_command: str | None = None,
+) -> dict[str, Any]:
+    """``comparison.json``: the verdict, the entries and one row per entry and entry/object (key, baseline and
+    current successes/attempts, delta, p, status)."""
+    return {
+        "format": COMPARISON_FORMAT,
+        "ok": c.ok,
+        "baseline": None if baseline_path is None else str(baseline_path),
+        "criterion": c.criterion,
+        "alpha": c.alpha,
+        "trials": trials,
+        "seed": seed,
+        "update_command": update_command,
+        "entries": [{"key": k, **{kk: v for kk, v in e.items() if kk != "objects"}} for k, e in c.entries.items()],
+        "rows": [
+            {
+                "key": r.key,
+                "entry": r.entry,
+                "label": r.label,
+                "object": r.object,
+                "baseline_successes": r.baseline_successes,
+                "baseline_attempts": r.baseline_attempts,
+                "current_successes": r.current_successes,
+                "current_attempts": r.current_attempts,
+                "delta": r.delta,
+                "p_value": r.p_value,
+                "status": r.status,
+            }
+            for r in c.rows
+        ],
+        "errored": [
+            {"entry": e.entry, "label": e.label, "errored": e.errored, "attempts": e.attempts, "errors": e.errors,
+             "message": e.message}
+            for e in c.errored
+        ],  # fmt: skip
+        "notes": list(c.notes),
+    }
+
+
+__all__ = [
+    "BASELINE_FORMAT",
+    "DEFAULT_ALPHA",
+    "DEFAULT_BASELINE",
+    "ERRORED_FRACTION",
+    "ERROR_REASONS",
+    "BaselineError",
+    "BaselineRow",
+    "Comparison",
+    "ErroredEntry",
+    "SuiteEntry",
+    "check_settings",
+    "compare_to_baseline",
+    "comparison_to_dict",
+    "entry_key",
+    "entry_label",
+    "errored_entries",
+    "format_comparison",
+    "is_default_baseline",
+    "load_baseline",
+    "render_baseline_report",
+    "render_report",
+    "save_baseline",
+    "summarize_suite",
+    "summary_for_baseline",
+    "update_command",
+]

@@ -38,6 +38,7 @@ from scipy import stats as _st
 from grasp_sim.bench.report import attempt_object, paper_comparison
 from grasp_sim.bench.results import AttemptRecord, ResultsFileError, scan_results
 from grasp_sim.bench.stats import mcnemar_exact, wilson_interval
+from grasp_sim.errors import ConfigurationError
 
 ALPHA = 0.05
 
@@ -178,7 +179,7 @@ def compare_runs(
 ) -> RunComparison:
     """Compare run B against run A (see the module docstring)."""
     if not 0.0 < alpha < 1.0:
-        raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+        raise ConfigurationError(f"alpha must be in (0, 1), got {alpha}")
     a, b = list(a), list(b)
     notes: list[str] = []
     pa, pb = {r.protocol for r in a}, {r.protocol for r in b}

@@ -19,6 +19,12 @@ Failure reasons (:data:`FAILURE_REASONS`), exactly one per failed attempt:
 * ``policy_error``: the policy raised; ``message`` holds the exception text (the traceback goes to the log).
 * ``policy_timeout``: the policy did not answer within the per-attempt time limit (``--attempt-timeout``).
 * ``worker_crash``: the worker process died on this attempt twice (it is re-run once first).
+* ``internal_error``: grasp_sim itself failed on valid policy output (selection, refinement or deprojection
+  raised); a bug of ours, with the traceback in the log.
+
+``policy_error``, ``policy_timeout``, ``worker_crash``, ``unstable_sim`` and ``internal_error`` are *errors*
+(:data:`ERROR_REASONS`): the attempt measured nothing about the policy's grasps. A run in which at least
+``--max-error-share`` of the attempts are errors does not pass (exit status 3).
 """
 
 from __future__ import annotations
@@ -38,7 +44,11 @@ FAILURE_REASONS: tuple[str, ...] = (
     "policy_error",
     "policy_timeout",
     "worker_crash",
+    "internal_error",
 )
+
+#: Reasons that mean the attempt measured nothing about the grasp (see the module docstring).
+ERROR_REASONS: tuple[str, ...] = ("policy_error", "policy_timeout", "worker_crash", "unstable_sim", "internal_error")
 
 _FIELDS = ("lifted", "placed", "reason", "message")
 

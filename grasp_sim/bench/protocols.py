@@ -38,7 +38,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from grasp_sim.errors import SceneFileError, UnknownNameError
+from grasp_sim.errors import ConfigurationError, SceneFileError, UnknownNameError
 from grasp_sim.geometry import is_finite_number
 from grasp_sim.world.appearance import Appearance
 from grasp_sim.world.scene import SceneConfig
@@ -95,7 +95,7 @@ class Protocol:
         if trials is None:
             return self
         if trials < 1:
-            raise ValueError(f"trials must be >= 1, got {trials}")
+            raise ConfigurationError(f"trials must be >= 1, got {trials}")
         return (
             replace(self, attempts_per_object=trials)
             if self.scene == "single"

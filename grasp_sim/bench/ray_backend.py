@@ -24,7 +24,7 @@ import os
 from collections.abc import Callable
 from typing import Any
 
-from grasp_sim.errors import GraspSimError
+from grasp_sim.errors import ConfigurationError, GraspSimError
 
 #: How many times a round whose worker died is run again before it is recorded as ``worker_crash``.
 CRASH_RETRIES = 1
@@ -72,7 +72,7 @@ def run_ray(
 ) -> None:
     """Run ``tasks`` (``RoundTask``) on ``workers`` Ray actors, calling ``sink(records)`` as each round finishes."""
     ray = _import_ray()
-    from ray.exceptions import GetTimeoutError, RayActorError, WorkerCrashedError
+    from ray.exceptions import GetTimeoutError, RayActorError, RayTaskError, WorkerCrashedError
 
     from grasp_sim.bench.runner import _crash_records
 
@@ -110,6 +110,10 @@ def run_ray(
                 actor, task = running.pop(ref)
                 try:
                     rows = ray.get(ref)
+                except RayTaskError as e:  # the round raised in the actor
+                    if isinstance(e.cause, ConfigurationError):  # the run cannot measure anything: it stops
+                        raise e.cause from None
+                    raise
                 except (RayActorError, WorkerCrashedError, GetTimeoutError) as e:
                     ray.kill(actor, no_restart=True)
                     idle.append(actor_cls.remote())

@@ -26,13 +26,23 @@ import os
 import warnings
 from collections import defaultdict
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from grasp_sim.bench.outcomes import FAILURE_REASONS
 from grasp_sim.bench.results import AttemptRecord, ResultsWarning
 from grasp_sim.bench.stats import wilson_interval
+from grasp_sim.bench.verdict import (
+    DEFAULT_MAX_ERROR_SHARE,
+    FAILED_ATTEMPT_FIELDS,
+    ErrorShare,
+    error_share,
+    failed_attempt_rows,
+    identity_lines,
+    message_lines,
+    top_messages,
+)
 
 #: Confidence level of every interval in the report.
 CONFIDENCE = 0.95
@@ -140,16 +150,28 @@ class Report:
     per_scene: list[SceneRow]
     failures: list[FailureRow]
     comparison: list[ComparisonRow]
+    #: What the run measured (``run.json``; see :mod:`grasp_sim.bench.identity`), when known.
+    identity: dict[str, Any] | None = None
+    #: The most frequent messages per failure reason (:func:`grasp_sim.bench.verdict.top_messages`).
+    messages: dict[str, list[tuple[str, int]]] = field(default_factory=dict)
+    #: Attempts that measured nothing (:func:`grasp_sim.bench.verdict.error_share`).
+    errors: ErrorShare | None = None
+    #: Figures beside the report: (caption, path relative to the report).
+    links: list[tuple[str, str]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return {
+            "identity": self.identity,
             "meta": self.meta,
             "criterion": self.criterion,
             "confidence": CONFIDENCE,
+            "errors": self.errors.to_dict() if self.errors else None,
             "per_object": [r.to_dict() for r in self.per_object],
             "per_scene": [r.to_dict() for r in self.per_scene],
             "failures": [r.to_dict() for r in self.failures],
+            "messages": {k: [{"message": m, "count": n} for m, n in v] for k, v in self.messages.items()},
             "comparison": [r.to_dict() for r in self.comparison],
+            "figures": [{"caption": c, "path": p} for c, p in self.links],
         }
 
 
@@ -398,12 +420,21 @@ def build_report(
     published: Mapping[str, Any] | None = None,
     meta: Mapping[str, Any] | None = None,
     criterion: str = "lifted",
+    identity: Mapping[str, Any] | None = None,
+    max_error_share: float = DEFAULT_MAX_ERROR_SHARE,
 ) -> Report:
-    """All tables for ``records``; ``meta`` entries (policy, refine, protocol, seed...) override derived."""
+    """All tables for ``records``; ``meta`` entries (policy, refine, protocol, seed...) override derived.
+
+    identity: the run's ``run.json`` content; when given, the header is drawn from it (what was measured) and
+    the derived policy/protocol/refinement/version entries are left out of ``meta``'s lines.
+    """
     _check_criterion(criterion)
     records = _unique(records)
     merged = _derive_meta(records)
     merged.update(dict(meta or {}))
+    if identity:
+        for k in ("policy", "refine", "refinement", "protocol", "seed", "version", "arm", "gripper", "camera"):
+            merged.pop(k, None)
     return Report(
         meta=merged,
         criterion=criterion,
@@ -411,6 +442,9 @@ def build_report(
         per_scene=per_scene_table(records, criterion=criterion),
         failures=failure_breakdown(records),
         comparison=paper_comparison(records, published, criterion) if published else [],
+        identity=dict(identity) if identity else None,
+        messages=top_messages(records),
+        errors=error_share(records, max_error_share),
     )
 
 
@@ -462,6 +496,8 @@ def render_markdown(report: Report) -> str:
     """The report as Markdown (for the terminal and ``report.md``)."""
     m = dict(report.meta)
     out = ["# grasp_sim benchmark report", ""]
+    if report.identity:
+        out += identity_lines(report.identity)
     labels = {
         "policy": "Policy",
         "refine": "Refinement",
@@ -530,6 +566,20 @@ def render_markdown(report: Report) -> str:
     ]
     headers = ["Reason", *split, "Count", "Of attempts", "Of failures"]
     out.append(_md_table(headers, rows, [False] + [True] * (len(headers) - 1)))
+    e = report.errors
+    if e is not None and e.attempts:
+        verdict = "**the run does not pass: it mostly measured errors**" if e.mostly_errors else "below the limit"
+        out += [
+            "",
+            f"Errors (attempts that measured nothing: {', '.join(e.by_reason) or 'none'}): {e.errors}/{e.attempts}"
+            f" = {_pct(e.share)}; limit {_pct(e.max_share)} ({verdict}).",
+        ]
+    if report.messages:
+        out += ["", "### Most frequent messages per reason", "", *message_lines(report.messages)]
+        out += ["", "Every failed attempt: `failed_attempts.csv`."]
+    if report.links:
+        out += ["", "## Figures", ""]
+        out += [f"- [{caption}]({path})" for caption, path in report.links]
 
     if report.comparison:
         out += ["", "## Published results beside ours", ""]
@@ -564,18 +614,43 @@ def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]], fieldnames: Sequen
             w.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in fieldnames})
 
 
+def _figure_links(out: Path) -> list[tuple[str, str]]:
+    links = []
+    if (out / "per_object.png").is_file():
+        links.append(("success per object, 95% Wilson intervals", "per_object.png"))
+    fig = out / "figures"
+    if fig.is_dir():
+        for p in sorted(fig.glob("*.png")):
+            links.append((f"first attempt: {p.stem}", p.relative_to(out).as_posix()))
+        fails = fig / "failures"
+        if fails.is_dir():
+            for sub in sorted(q for q in fails.iterdir() if q.is_dir()):
+                for p in sorted(sub.glob("*.png"))[:1]:
+                    links.append((f"first {sub.name} failure: {p.stem}", p.relative_to(out).as_posix()))
+    return links
+
+
 def write_report(
     records: Iterable[AttemptRecord],
     out_dir: str | os.PathLike[str],
     published: Mapping[str, Any] | None = None,
     meta: Mapping[str, Any] | None = None,
     criterion: str = "lifted",
+    identity: Mapping[str, Any] | None = None,
+    max_error_share: float = DEFAULT_MAX_ERROR_SHARE,
 ) -> Report:
-    """Write ``report.md``, ``per_object.csv``, ``per_scene.csv``, ``failures.csv``, ``summary.json`` (and
-    ``comparison.csv`` when ``published`` is given) into ``out_dir``; returns the report."""
-    report = build_report(records, published=published, meta=meta, criterion=criterion)
+    """Write ``report.md``, ``per_object.csv``, ``per_scene.csv``, ``failures.csv``, ``failed_attempts.csv``,
+    ``summary.json`` (and ``comparison.csv`` when ``published`` is given) into ``out_dir``; returns the report.
+    report.md links the figures found in ``out_dir`` (``per_object.png``, ``figures/``)."""
+    records = _unique(records)
+    report = build_report(
+        records, published=published, meta=meta, criterion=criterion, identity=identity,
+        max_error_share=max_error_share,
+    )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    report = replace(report, links=_figure_links(out))
+    _write_csv(out / "failed_attempts.csv", failed_attempt_rows(records), FAILED_ATTEMPT_FIELDS)
     (out / "report.md").write_text(render_markdown(report), encoding="utf-8")
     _write_csv(
         out / "per_object.csv",

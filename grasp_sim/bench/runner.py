@@ -105,6 +105,7 @@ class RoundTask:
     refine: bool = False  # grasp refinement on the depth image (reported separately)
     video_path: str | None = None  # write an MP4 of this round's motion here
     attempt_timeout: float | None = None  # s: a policy that takes longer per attempt is cut off (policy_timeout)
+    failure_figure_dir: str | None = None  # a figure of the first failed attempt of each reason goes here
 
 
 def round_seed(protocol_seed: int, round_index: int) -> int:
@@ -120,15 +121,12 @@ def _worker_state(protocol: Protocol, policy: str, policy_kwargs: tuple) -> dict
     key = (protocol.name, protocol.scene_config(), protocol.noise, policy, policy_kwargs)
     if _WORKER.get("key") != key:
         from grasp_sim.grasping.execution import Executor
-        from grasp_sim.policies import make_policy
         from grasp_sim.policies.oracle import gripper_geometry
         from grasp_sim.world.world import World
 
-        if "world" in _WORKER:
-            _WORKER["world"].close()
+        release_worker_state()
+        pol = build_policy(policy, dict(policy_kwargs))
         world = World(protocol.scene_config(), noise=protocol.noise)
-        kwargs = dict(policy_kwargs)
-        pol = make_policy(policy, **kwargs)
         _WORKER.update(
             key=key,
             world=world,
@@ -137,6 +135,30 @@ def _worker_state(protocol: Protocol, policy: str, policy_kwargs: tuple) -> dict
             gripper=gripper_geometry(protocol.gripper),
         )
     return _WORKER
+
+
+def release_worker_state() -> None:
+    """Close this process's cached world (renderer, model) and drop its policy."""
+    world = _WORKER.pop("world", None)
+    if world is not None:
+        world.close()
+    _WORKER.clear()
+
+
+def build_policy(policy: str, policy_kwargs: dict[str, Any] | None = None):
+    """``make_policy(policy, **policy_kwargs)``, with any failure turned into a :class:`ConfigurationError` that
+    names the policy (an import error, a raising factory, a checkpoint that does not load)."""
+    from grasp_sim.errors import ConfigurationError, GraspSimError
+    from grasp_sim.policies import make_policy
+
+    try:
+        return make_policy(policy, **(policy_kwargs or {}))
+    except ConfigurationError:
+        raise
+    except GraspSimError as e:
+        raise ConfigurationError(f"policy {policy!r} cannot be built: {e}") from e
+    except Exception as e:
+        raise ConfigurationError(f"policy {policy!r} cannot be built: {type(e).__name__}: {e}") from e
 
 
 def _grasp_dict(planned) -> dict[str, Any] | None:
@@ -171,9 +193,9 @@ def plan_round(protocol: Protocol, world, rng: np.random.Generator, round_index:
 
 def run_round(task: RoundTask) -> list[dict[str, Any]]:
     """Run one round in this process; returns its attempt records (as dicts)."""
-    from grasp_sim.grasping.selection import InvalidMapsError
+    from grasp_sim.errors import AttemptFailure, ConfigurationError
     from grasp_sim.policies.base import Observation
-    from grasp_sim.policies.pipeline import NoGraspError, plan_from_output
+    from grasp_sim.policies.pipeline import plan_from_output
 
     pr = task.protocol
     st = _worker_state(pr, task.policy, task.policy_kwargs)
@@ -224,10 +246,12 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
             stroke=st["gripper"].stroke,
         )
         outcome: Outcome | None = None
+        stage = "predict"
         t0 = time.perf_counter()
         try:
             with _time_limit(task.attempt_timeout):
                 output = policy.predict(obs)
+                stage = "plan"
                 planned = plan_from_output(
                     output,
                     obs,
@@ -241,19 +265,20 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
             outcome = Outcome.fail(
                 "policy_timeout", f"the policy did not answer within {task.attempt_timeout:g} s (--attempt-timeout)"
             )
-        except NoGraspError as e:
-            outcome = Outcome.fail("no_grasp", str(e))
-        except InvalidMapsError as e:
-            outcome = Outcome.fail("policy_error", f"invalid policy output: {e}")
-        except Exception as e:  # a policy that raises: recorded, the run goes on
-            log.error(
-                "policy %s raised in %s round %d:\n%s",
-                task.policy,
-                pr.name,
-                task.round,
-                traceback.format_exc(),
-            )
-            outcome = Outcome.fail("policy_error", f"{type(e).__name__}: {e}")
+        except ConfigurationError:
+            raise  # the run cannot measure anything: it stops (never recorded as an attempt)
+        except AttemptFailure as e:  # no grasp, malformed output, no IK: the attempt's reason
+            prefix = "invalid policy output: " if e.reason == "policy_error" else ""
+            outcome = Outcome.fail(e.reason, prefix + str(e))
+        except Exception as e:
+            if stage == "predict":  # a policy that raises: recorded, the run goes on
+                log.error("policy %s raised in %s round %d:\n%s", task.policy, pr.name, task.round,
+                          traceback.format_exc())
+                outcome = Outcome.fail("policy_error", f"{type(e).__name__}: {e}")
+            else:  # selection, refinement or deprojection failed on valid output: a bug of grasp_sim's
+                log.error("planning raised in %s round %d (a grasp_sim bug):\n%s", pr.name, task.round,
+                          traceback.format_exc())
+                outcome = Outcome.fail("internal_error", f"{type(e).__name__} while planning: {e}")
         timings["inference"] = time.perf_counter() - t0
         if planned is not None and planned.world.target_id >= 0:
             target_name = pool[planned.world.target_id]
@@ -277,6 +302,8 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
                 fails_in_row = pr.max_consecutive_failures  # a broken simulation ends the round
         if task.figure_dir and attempt == 0:
             _save_figure(task, rgbd, planned, outcome, target_name)
+        if task.failure_figure_dir and not outcome.success and _first_failure_here(task, outcome.reason):
+            _save_figure(task, rgbd, planned, outcome, target_name, attempt=attempt, failure=True)
         fails_in_row = 0 if outcome.success else fails_in_row + 1
         if outcome.reason != "unstable_sim":
             t0 = time.perf_counter()
@@ -347,17 +374,50 @@ class _VideoWriter:
         self._renderer.close()
 
 
-def _save_figure(task: RoundTask, rgbd, planned, outcome: Outcome, target: str | None) -> None:
+def _first_failure_here(task: RoundTask, reason: str) -> bool:
+    """Whether this worker has not yet drawn (nor found on disk) a figure of a ``reason`` failure; the driver keeps
+    the earliest such figure per reason (:func:`prune_failure_figures`)."""
+    seen = _WORKER.setdefault("figured_reasons", set())
+    if reason in seen:
+        return False
+    seen.add(reason)
+    folder = Path(task.failure_figure_dir) / reason
+    return not (folder.is_dir() and any(folder.glob("*.png")))
+
+
+def prune_failure_figures(folder: Path) -> dict[str, Path]:
+    """Keep only the earliest (round, attempt) figure per failure reason in ``folder/<reason>/``; returns them."""
+    kept: dict[str, Path] = {}
+    if not folder.is_dir():
+        return kept
+    for sub in sorted(p for p in folder.iterdir() if p.is_dir()):
+        pngs = sorted(sub.glob("*.png"))  # names sort by round, then attempt (zero-padded)
+        for extra in pngs[1:]:
+            extra.unlink(missing_ok=True)
+        if pngs:
+            kept[sub.name] = pngs[0]
+    return kept
+
+
+def _save_figure(
+    task: RoundTask, rgbd, planned, outcome: Outcome, target: str | None, attempt: int = 0, failure: bool = False
+) -> None:
     from grasp_sim.bench.figures import save_attempt_figure
 
     verdict = "lifted" if outcome.success else outcome.reason
-    title = f"{task.protocol.name} round {task.round}: {task.policy} → {target or '-'} ({verdict})"
+    where = f"round {task.round}" + (f" attempt {attempt}" if attempt else "")
+    title = f"{task.protocol.name} {where}: {task.policy} → {target or '-'} ({verdict})"
     image = planned.image if planned is not None else None
     if image is None and planned is not None:
         from grasp_sim.grasping.selection import world_grasp_to_image
 
         image = world_grasp_to_image(planned.world, rgbd.K, rgbd.T_world_cam)
-    path = Path(task.figure_dir) / f"{task.protocol.name}_round{task.round:04d}.png"
+    if failure:
+        path = Path(task.failure_figure_dir) / str(outcome.reason) / (
+            f"{task.protocol.name}_round{task.round:06d}_attempt{attempt:03d}.png"
+        )
+    else:
+        path = Path(task.figure_dir) / f"{task.protocol.name}_round{task.round:04d}.png"
     save_attempt_figure(path, rgbd.rgb, rgbd.depth, planned.maps if planned else None, image, title=title)
 
 
@@ -426,6 +486,110 @@ class RunSummary:
     rounds_run: int
     rounds_skipped: int
     wall_time: float
+    #: What the run measured (``run.json``): protocol, policy and weights, settings (see grasp_sim.bench.identity).
+    identity: dict[str, Any] | None = None
+
+
+def preflight(protocol: Protocol, policy: str, policy_kwargs: tuple, attempt_timeout: float | None) -> dict[str, Any]:
+    """Run the policy once on a real capture of round 0's scene, in this process, before any round.
+
+    Raises :class:`ConfigurationError` (the run stops, exit 2) when the policy cannot be built, raises on that
+    capture, overruns the attempt timeout there, or returns output that is malformed (non-finite or wrongly shaped
+    maps, a bad crop, something that is neither maps nor world grasps). Output with nothing usable in it (no peak
+    above the threshold) is fine: a policy may see nothing graspable in one scene. Returns a few facts for the log.
+    """
+    from grasp_sim.errors import AttemptFailure, ConfigurationError
+    from grasp_sim.grasping.selection import validate_maps
+    from grasp_sim.grasping.types import GraspMaps
+    from grasp_sim.policies.base import Observation
+    from grasp_sim.policies.pipeline import validate_world_grasp
+
+    st = _worker_state(protocol, policy, policy_kwargs)
+    world, pol = st["world"], st["policy"]
+    rng = np.random.default_rng(round_seed(protocol.seed, 0))
+    plan = plan_round(protocol, world, rng, 0)
+    world.reset(list(plan.placements))
+    world.settle(max_time=plan.settle_time)
+    rgbd = world.capture(rng)
+    ws = world.sm.layout.workspace
+    obs = Observation(
+        rgbd=rgbd,
+        table_z=0.0,
+        world=world if pol.uses_ground_truth else None,
+        workspace=(*ws.x, *ws.y),
+        stroke=st["gripper"].stroke,
+    )
+    where = f"policy {policy!r} on the first capture of {protocol.name} round 0 (a check before any round)"
+    t0 = time.perf_counter()
+    try:
+        with _time_limit(attempt_timeout):
+            output = pol.predict(obs)
+    except _AttemptTimeout:
+        raise ConfigurationError(f"{where}: no answer within {attempt_timeout:g} s (--attempt-timeout)") from None
+    except ConfigurationError:
+        raise
+    except AttemptFailure:  # e.g. the oracle finds no IK solution for round 0's objects: a fine answer
+        return {"output": "attempt failure", "seconds": time.perf_counter() - t0}
+    except Exception as e:
+        raise ConfigurationError(f"{where}: predict() raised {type(e).__name__}: {e}") from e
+    try:
+        if isinstance(output, GraspMaps):
+            validate_maps(output)
+        elif isinstance(output, list):
+            if output:
+                validate_world_grasp(output[0], obs)
+        else:
+            raise ConfigurationError(
+                f"{where}: predict() returned {type(output).__name__}; a policy returns GraspMaps or a list of "
+                "WorldGrasp"
+            )
+    except AttemptFailure as e:
+        raise ConfigurationError(f"{where}: invalid output: {e}") from e
+    return {"output": type(output).__name__, "seconds": time.perf_counter() - t0}
+
+
+def _check_records_match(path: Path, protocol: Protocol, policy: str, refine: bool) -> None:
+    """The records already in ``path`` must be this run's: its protocol name, policy, refinement, round seeds and
+    rounds (a results file from before ``run.json`` existed is checked this way alone)."""
+    from grasp_sim.bench.identity import RunMismatchError, policy_key
+
+    recs = scan_results(path, warn=False).records
+    diffs: list[tuple[str, Any, Any]] = []
+    protos = sorted({r.protocol for r in recs} - {protocol.name})
+    if protos:
+        diffs.append(("protocol", protos, protocol.name))
+    mine = [r for r in recs if r.protocol == protocol.name]
+    policies = sorted({r.policy for r in mine if policy_key(r.policy) != policy_key(policy)})
+    if policies:
+        diffs.append(("policy", policies, policy))
+    refines = sorted({r.refine for r in mine} - {refine})
+    if refines:
+        diffs.append(("refine", refines, refine))
+    bad_seed = [r for r in mine if r.seed != round_seed(protocol.seed, r.round)]
+    if bad_seed:
+        r = bad_seed[0]
+        want = round_seed(protocol.seed, r.round)
+        diffs.append(("seed", f"round {r.round} seeded {r.seed}", f"seed {protocol.seed} gives {want}"))
+    beyond = sorted({r.round for r in mine if r.round >= protocol.n_rounds})
+    if beyond:
+        diffs.append(("trials", f"rounds up to {beyond[-1]}", f"{protocol.n_rounds} rounds"))
+    if diffs:
+        raise RunMismatchError(path, diffs)
+
+
+def _check_out_dir(out_dir: Path) -> None:
+    """The output folder exists (created here) and is writable, or :class:`ResultsFileError` naming it — before
+    any policy is built or world compiled."""
+    from grasp_sim.bench.results import ResultsFileError
+
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ResultsFileError(
+            f"cannot create the output folder {out_dir}: {e.strerror or e} (is a part of the path a file?)"
+        ) from None
+    if not os.access(out_dir, os.W_OK | os.X_OK):
+        raise ResultsFileError(f"the output folder {out_dir} is not writable")
 
 
 def run_protocol(
@@ -442,34 +606,70 @@ def run_protocol(
     backend: str = "process",
     address: str | None = None,
     attempt_timeout: float | None = DEFAULT_ATTEMPT_TIMEOUT,
+    check: bool = True,
 ) -> RunSummary:
     """Run every round of ``protocol`` not yet in ``out_dir/results.jsonl`` and return all its records.
 
+    Before any round: the policy is built and run once on round 0's first capture in this process
+    (:func:`preflight`, skipped with ``check=False``), its identity is compared with ``out_dir/run.json`` when
+    resuming (:class:`~grasp_sim.bench.identity.RunMismatchError` names each differing key) and written there.
+    Configuration errors raise :class:`~grasp_sim.errors.ConfigurationError` before anything is written, and a
+    worker that meets one ends the run the same way.
+
     backend: ``process`` (spawned local workers; in this process when ``workers == 1``) or ``ray`` (``workers``
     Ray actors on the cluster at ``address``, a local one when None). attempt_timeout: seconds the policy may take
-    per attempt (None: unlimited).
+    per attempt (None: unlimited). figures: rounds whose first attempt gets a figure; with figures > 0 the first
+    failed attempt of each failure reason gets one too (``figures/failures/<reason>/``).
     """
-    if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
-    if backend not in BACKENDS:
-        from grasp_sim.errors import UnknownNameError
+    from grasp_sim.bench.identity import check_resume, run_identity, write_run_json
+    from grasp_sim.errors import ConfigurationError, OutputExistsError, UnknownNameError
 
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigurationError(f"workers must be an integer >= 1, got {workers!r}")
+    if backend not in BACKENDS:
         raise UnknownNameError("backend", backend, BACKENDS)
     if address is not None and backend != "ray":
-        raise ValueError(f"--address is for the ray backend only (backend is {backend!r})")
+        raise ConfigurationError(f"--address is for the ray backend only (backend is {backend!r})")
     if attempt_timeout is not None and not (attempt_timeout > 0 and math.isfinite(attempt_timeout)):
-        raise ValueError(f"attempt_timeout must be a positive number of seconds or None, got {attempt_timeout!r}")
+        raise ConfigurationError(
+            f"attempt_timeout must be a positive number of seconds or None, got {attempt_timeout!r}"
+        )
     out_dir = Path(out_dir)
     path = out_dir / "results.jsonl"
-    if path.exists() and not resume:
-        raise FileExistsError(f"{path} exists: pass --resume to continue it, or choose another --out")
+    _check_out_dir(out_dir)
+    has_results = path.exists() and path.stat().st_size > 0
+    if has_results and not resume:
+        raise OutputExistsError(f"{path} exists: pass --resume to continue it, or choose another --out")
     kw = tuple(sorted((policy_kwargs or {}).items()))
+    # ConfigurationError when the policy cannot be built; the world is built only where it will be used
+    in_process = workers == 1 and backend == "process"
+    pol = _worker_state(protocol, policy, kw)["policy"] if check or in_process else build_policy(policy, dict(kw))
+    if getattr(pol, "trained", True) is False:
+        log.warning(
+            "policy %s has untrained (random initial) weights: its success measures the plumbing, not a network; "
+            "pass a checkpoint (network:path/to/weights.pt)",
+            policy,
+        )
+    identity = run_identity(
+        protocol, policy, pol, refine=refine, workers=workers, backend=backend, attempt_timeout=attempt_timeout
+    )
+    if has_results:
+        check_resume(out_dir, identity)
+        _check_records_match(path, protocol, policy, refine)
+    if check:
+        preflight(protocol, policy, kw, attempt_timeout)
+    if in_process:
+        _WORKER["policy"] = build_policy(policy, dict(kw))  # a fresh policy: the check's call leaves no state
+    else:
+        release_worker_state()  # the workers build their own
+    write_run_json(out_dir, identity)
     done_rounds: set[int] = set()
     if path.exists():
         for r in scan_results(path).records:
             if r.protocol == protocol.name and r.round_done:
                 done_rounds.add(r.round)
     fig_dir = out_dir / "figures"
+    fail_dir = str(fig_dir / "failures") if figures > 0 else None
     tasks = [
         RoundTask(
             protocol,
@@ -481,32 +681,37 @@ def run_protocol(
             refine,
             str(out_dir / "videos" / f"{protocol.name}_round{r:04d}.mp4") if r < videos else None,
             attempt_timeout,
+            fail_dir,
         )
         for r in _round_order(protocol)
         if r not in done_rounds
     ]
     t_start = time.perf_counter()
     bar = _progress(len(tasks), protocol.name, progress)
-    with ResultsWriter(path) as writer:
+    try:
+        with ResultsWriter(path) as writer:
 
-        def sink(rows: list[dict[str, Any]]) -> None:
-            for row in rows:
-                writer.write(AttemptRecord.from_dict(row))
-            bar.update(1)
+            def sink(rows: list[dict[str, Any]]) -> None:
+                for row in rows:
+                    writer.write(AttemptRecord.from_dict(row))
+                bar.update(1)
 
-        if backend == "ray":
-            from grasp_sim.bench.ray_backend import run_ray
+            if backend == "ray":
+                from grasp_sim.bench.ray_backend import run_ray
 
-            run_ray(tasks, workers, sink, address=address)
-        elif workers == 1:
-            _worker_init()
-            for t in tasks:
-                sink(run_round(t))
-        else:
-            _run_pool(tasks, workers, sink)
-    bar.close()
+                run_ray(tasks, workers, sink, address=address)
+            elif workers == 1:
+                _worker_init()
+                for t in tasks:
+                    sink(run_round(t))
+            else:
+                _run_pool(tasks, workers, sink)
+    finally:
+        bar.close()
+    if fail_dir:
+        prune_failure_figures(Path(fail_dir))
     records = [r for r in scan_results(path).records if r.protocol == protocol.name]
-    return RunSummary(path, records, len(tasks), len(done_rounds), time.perf_counter() - t_start)
+    return RunSummary(path, records, len(tasks), len(done_rounds), time.perf_counter() - t_start, identity)
 
 
 def _round_order(protocol: Protocol) -> list[int]:
@@ -520,6 +725,8 @@ def _run_pool(tasks: list[RoundTask], workers: int, sink) -> None:
     pool; one that kills its worker again is recorded as ``worker_crash`` (it ran twice), the others' results are
     kept. The remaining rounds go on in a new pool.
     """
+    from grasp_sim.errors import ConfigurationError
+
     ctx = get_context("spawn")
     queue = sorted(tasks, key=lambda t: t.round)
     while queue:
@@ -538,6 +745,11 @@ def _run_pool(tasks: list[RoundTask], workers: int, sink) -> None:
                     except BrokenProcessPool:
                         broken = True
                         continue
+                    except ConfigurationError:  # a worker could not build or run the policy: the run stops
+                        for g in running:
+                            g.cancel()
+                        ex.shutdown(wait=True, cancel_futures=True)
+                        raise
                     sink(rows)
                     del running[f]
             if broken:  # every round still in flight may have been the one that killed its worker
@@ -563,4 +775,14 @@ def _progress(total: int, name: str, enabled: bool):
     return tqdm(total=total, desc=name, unit="round", dynamic_ncols=True)
 
 
-__all__ = ["BACKENDS", "DEFAULT_ATTEMPT_TIMEOUT", "RoundTask", "RunSummary", "round_seed", "run_protocol", "run_round"]
+__all__ = [
+    "BACKENDS",
+    "DEFAULT_ATTEMPT_TIMEOUT",
+    "RoundTask",
+    "RunSummary",
+    "build_policy",
+    "preflight",
+    "round_seed",
+    "run_protocol",
+    "run_round",
+]

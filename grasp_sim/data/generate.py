@@ -43,6 +43,8 @@ from typing import Any
 
 import numpy as np
 
+from grasp_sim.errors import ConfigurationError, OutputExistsError
+
 SCENE_MIX = {"single": 0.4, "multi": 0.3, "clutter": 0.3}
 STEREO_NOISE = ("realsense_d435", "kinect_v1", "gamma_correlated")
 
@@ -62,14 +64,14 @@ class GenerateConfig:
 
     def __post_init__(self) -> None:
         if self.scenes < 1:
-            raise ValueError(f"scenes must be >= 1, got {self.scenes}")
+            raise ConfigurationError(f"scenes must be >= 1, got {self.scenes}")
         if not 0.0 <= self.verify <= 1.0:
-            raise ValueError(f"verify must be a fraction in [0, 1], got {self.verify}")
+            raise ConfigurationError(f"verify must be a fraction in [0, 1], got {self.verify}")
         bad = sorted(set(self.mix) - set(SCENE_MIX))
         if bad or not self.mix or any(v < 0 for v in self.mix.values()) or sum(self.mix.values()) <= 0:
-            raise ValueError(f"mix must give non-negative weights to {sorted(SCENE_MIX)}, got {dict(self.mix)}")
+            raise ConfigurationError(f"mix must give non-negative weights to {sorted(SCENE_MIX)}, got {dict(self.mix)}")
         if self.crop < 32:
-            raise ValueError(f"crop must be >= 32 pixels, got {self.crop}")
+            raise ConfigurationError(f"crop must be >= 32 pixels, got {self.crop}")
 
 
 def sample_id(index: int) -> str:
@@ -268,12 +270,14 @@ def generate_dataset(
     manifest = out / "dataset.json"
     if out.exists() and any(out.glob("*_meta.json")):
         if not resume:
-            raise FileExistsError(f"{out} already holds samples: pass --resume to continue, or choose another --out")
+            raise OutputExistsError(f"{out} already holds samples: pass --resume to continue, or choose another --out")
         if manifest.exists():
             old = json.loads(manifest.read_text()).get("settings", {})
             diff = sorted(k for k in settings if k != "scenes" and old.get(k) != settings[k])
             if diff:
-                raise ValueError(f"{out} was generated with other settings ({', '.join(diff)}); use another --out")
+                raise ConfigurationError(
+                    f"{out} was generated with other settings ({', '.join(diff)}); use another --out"
+                )
     out.mkdir(parents=True, exist_ok=True)
     manifest.write_text(json.dumps({"settings": settings, "complete": False}, indent=1) + "\n")
     todo = [i for i in range(cfg.scenes) if not (out / f"{sample_id(i)}_meta.json").exists()]

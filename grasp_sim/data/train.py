@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from grasp_sim.errors import GraspSimError
+from grasp_sim.errors import GraspSimError, OutputExistsError
 
 #: Networks whose papers train with the Gaussian grasp representation.
 GAUSSIAN_NETWORKS = ("efficient_grasp", "improved_gcnn")
@@ -228,7 +228,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
     settings = _settings(cfg, spec, encoding, loss_kind, len(train_src), len(val_src))
     if state_path.exists():
         if not resume:
-            raise FileExistsError(f"{state_path} exists: pass --resume to continue that training, or another --out")
+            raise OutputExistsError(f"{state_path} exists: pass --resume to continue that training, or another --out")
         st = torch.load(state_path, map_location=device, weights_only=False)
         if st["settings"] != settings:
             diff = sorted(k for k in settings if st["settings"].get(k) != settings[k])

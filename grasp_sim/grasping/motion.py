@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from grasp_sim import geometry as geo
+from grasp_sim.errors import IKFailure  # noqa: F401  (re-exported; the attempt's ik_unreachable)
 from grasp_sim.world.grippers import get_gripper
 from grasp_sim.world.robots import JOINT_NAMES, arm_xml_path, get_arm
 
@@ -39,8 +40,6 @@ class IKResult:
     iterations: int
 
 
-class IKFailure(RuntimeError):
-    """No joint configuration reaches the target within tolerance (the attempt's ``ik_unreachable``)."""
 
 
 class ArmIK:

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from grasp_sim import geometry as geo
+from grasp_sim.errors import DeprojectionError, NoGraspError
 from grasp_sim.geometry import is_finite_number
 from grasp_sim.grasping.types import CropTransform, GraspMaps, ImageGrasp, InvalidMapsError, WorldGrasp
 
@@ -150,17 +151,25 @@ def deproject_grasp(
     seg: np.ndarray | None = None,
     table_z: float = 0.0,
 ) -> WorldGrasp:
-    """World grasp of image grasp ``g`` (see module docstring). Raises ValueError when the pixel is unusable."""
+    """World grasp of image grasp ``g`` (see module docstring).
+
+    Raises :class:`NoGraspError` when the depth image has no valid depth along the jaw line (a sensor hole: the
+    next candidate may do), and :class:`DeprojectionError` when ``g`` itself is malformed — off the image, a
+    non-finite angle or a width wider than the image. Selection never produces those, so that is a bug upstream,
+    not something the policy saw.
+    """
     H, W = depth.shape
     if not (0 <= g.u <= W - 1 and 0 <= g.v <= H - 1) or not all(map(math.isfinite, (g.u, g.v, g.theta))):
-        raise ValueError(f"grasp pixel ({g.u:.1f}, {g.v:.1f}) is outside the {W}x{H} image")
+        raise DeprojectionError(f"grasp pixel ({g.u:.1f}, {g.v:.1f}) is outside the {W}x{H} image")
     if not (math.isfinite(g.width_px) and abs(g.width_px) <= math.hypot(W, H)):
-        raise ValueError(f"grasp width {g.width_px:.4g} px at ({g.u:.1f}, {g.v:.1f}) is wider than the {W}x{H} image")
+        raise DeprojectionError(
+            f"grasp width {g.width_px:.4g} px at ({g.u:.1f}, {g.v:.1f}) is wider than the {W}x{H} image"
+        )
     uu, vv = jaw_line_pixels(g, depth.shape)
     d_line = depth[vv, uu]
     valid = d_line > 0
     if not valid.any():
-        raise ValueError(f"no valid depth along the jaw line at ({g.u:.1f}, {g.v:.1f})")
+        raise NoGraspError(f"no valid depth along the jaw line at ({g.u:.1f}, {g.v:.1f})")
     # World height of every valid point on the jaw line: the highest is where the pads must clear.
     pts = geo.pixel_to_world(uu[valid], vv[valid], d_line[valid], K, T_world_cam)
     z_top = float(np.max(pts[:, 2]))

@@ -11,10 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-
-class InvalidMapsError(ValueError):
-    """Policy output that cannot be used (NaN/inf, wrong shape or dtype, a malformed crop or grasp); the message
-    names the field and says what is wrong. The runner records it as the attempt's ``policy_error``."""
+from grasp_sim.errors import InvalidMapsError  # noqa: F401  (re-exported: policy output that cannot be used)
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ from typing import IO, Any
 import torch
 from torch import nn
 
-from grasp_sim.errors import GraspSimError
+from grasp_sim.errors import ConfigurationError
 from grasp_sim.networks.base import NetworkSpec
 from grasp_sim.networks.grconvnet import DEFAULT_SPEC as GRCONVNET_SPEC
 from grasp_sim.networks.grconvnet import GenerativeResnet, ResidualBlock
@@ -39,7 +39,7 @@ from grasp_sim.networks.registry import build_network
 MANIFEST_FORMAT = "grasp_sim.checkpoint/1"
 
 
-class CheckpointError(GraspSimError, ValueError):
+class CheckpointError(ConfigurationError):
     """A checkpoint or manifest that cannot be used; the message names the file and the problem."""
 
 
@@ -62,7 +62,7 @@ class CheckpointMismatchError(CheckpointError):
         super().__init__(f"{source} does not fit the network: " + "; ".join(parts))
 
 
-class GlobalNotAllowed(GraspSimError, pickle.UnpicklingError):
+class GlobalNotAllowed(CheckpointError, pickle.UnpicklingError):
     """A pickle asked for a global outside the allow-list; it was not imported and nothing was called."""
 
     def __init__(self, module: str, name: str):
@@ -171,14 +171,26 @@ def load_checkpoint(
     """
     mpath = manifest_path(path)
     manifest = read_manifest(mpath)
-    weights = mpath.parent / manifest["weights"]
+    named = manifest["weights"]
+    if not isinstance(named, str) or not named or Path(named).name != named:
+        raise CheckpointError(f"{mpath}: 'weights' must be a file name beside the manifest, got {named!r}")
+    weights = mpath.parent / named
+    given = Path(path)
+    if given.suffix != ".json" and given.name != named:
+        # NAME.pt is what was asked for: loading another file that NAME.json happens to name would measure
+        # weights nobody chose (a copied or renamed checkpoint pair).
+        raise CheckpointError(
+            f"{given} was asked for, but its manifest {mpath} describes the weights file {named!r}: a copied or "
+            f"renamed checkpoint? Load {weights}, or re-save the checkpoint under its new name (save_checkpoint)"
+        )
     if not weights.is_file():
         raise CheckpointError(f"{mpath}: weights file {weights.name} not found beside the manifest")
     if verify:
         digest = sha256_file(weights)
         if digest != manifest["sha256"]:
             raise ChecksumError(
-                f"{weights}: sha256 {digest} differs from the manifest's {manifest['sha256']}"
+                f"{weights}: sha256 {digest} differs from the sha256 {manifest['sha256']} that its manifest {mpath} "
+                "records: the weights were changed or replaced after saving"
             )
     try:
         spec = NetworkSpec.from_dict(manifest["spec"])

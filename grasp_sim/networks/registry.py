@@ -24,7 +24,7 @@ from typing import Any
 
 from torch import nn
 
-from grasp_sim.errors import GraspSimError, UnknownNameError
+from grasp_sim.errors import ConfigurationError, UnknownNameError
 from grasp_sim.networks import efficient_grasp, fagdnet, ggcnn, grconvnet, improved_gcnn, lrcnn, rsconvnet
 from grasp_sim.networks.base import NetworkSpec
 
@@ -34,7 +34,7 @@ ENTRY_POINT_GROUP = "grasp_sim.networks"
 SPEC_FIELDS = tuple(f.name for f in fields(NetworkSpec) if f.name not in ("name", "arch_kwargs"))
 
 
-class PluginError(GraspSimError, ImportError):
+class PluginError(ConfigurationError, ImportError):
     """A ``package.module:factory`` string or entry point that cannot be imported or breaks the contract."""
 
 

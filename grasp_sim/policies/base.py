@@ -7,7 +7,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from grasp_sim.errors import lookup
+from grasp_sim.errors import ConfigurationError, GraspSimError, lookup
 from grasp_sim.grasping.types import GraspMaps, WorldGrasp
 
 if TYPE_CHECKING:
@@ -74,9 +74,16 @@ def make_policy(name: str, **kwargs: Any) -> Policy:
         try:
             factory = getattr(importlib.import_module(module), attr)
         except (ImportError, AttributeError) as e:
-            raise ValueError(f"policy plug-in {name!r} cannot be loaded: {e}") from None
-        policy = factory(**kwargs)
+            raise ConfigurationError(f"policy plug-in {name!r} cannot be loaded: {type(e).__name__}: {e}") from e
+        if not callable(factory):
+            raise ConfigurationError(f"policy plug-in {name!r} is a {type(factory).__name__}, not a callable factory")
+        try:
+            policy = factory(**kwargs)
+        except GraspSimError:
+            raise
+        except Exception as e:
+            raise ConfigurationError(f"policy plug-in {name!r}: the factory raised {type(e).__name__}: {e}") from e
         if not isinstance(policy, Policy):
-            raise TypeError(f"policy plug-in {name!r} returned {type(policy).__name__}, not a Policy")
+            raise ConfigurationError(f"policy plug-in {name!r} returned {type(policy).__name__}, not a Policy")
         return policy
     return lookup("policy", POLICIES, name)(**kwargs)

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from grasp_sim import geometry as geo
+from grasp_sim.errors import NoGraspError
 from grasp_sim.grasping.selection import (
     GripperGeometry,
     deproject_grasp,
@@ -24,8 +25,6 @@ from grasp_sim.policies.base import Observation
 MAX_GRASP_DISTANCE = 2.0
 
 
-class NoGraspError(RuntimeError):
-    """The policy proposed nothing usable (the attempt's ``no_grasp``)."""
 
 
 @dataclass(frozen=True)
@@ -78,14 +77,30 @@ def plan_from_output(
         cands = [best]
     errors = []
     for c in cands:
+        why = _off_image(c, obs.rgbd.depth.shape)
+        if why:  # the policy's maps put this peak where no grasp can be (its crop or width map): not ours to fix
+            errors.append(why)
+            continue
         try:
             wg = deproject_grasp(
                 c, obs.rgbd.depth, obs.rgbd.K, obs.rgbd.T_world_cam, gripper, obs.rgbd.seg, obs.table_z
             )
             return PlannedGrasp(wg, c, maps)
-        except ValueError as e:
+        except NoGraspError as e:  # no depth under this candidate: try the next (a DeprojectionError is a bug)
             errors.append(str(e))
     raise NoGraspError("; ".join(errors))
+
+
+def _off_image(g: ImageGrasp, shape: tuple[int, ...]) -> str | None:
+    """Why the image grasp a policy's maps produced cannot be deprojected (None when it can): its pixel lies off
+    the image, or its width is not finite or wider than the image. :func:`deproject_grasp` treats these as
+    malformed input (a :class:`~grasp_sim.errors.DeprojectionError`), so they are filtered here first."""
+    H, W = shape[:2]
+    if not all(map(math.isfinite, (g.u, g.v, g.theta))) or not (0 <= g.u <= W - 1 and 0 <= g.v <= H - 1):
+        return f"grasp pixel ({g.u:.1f}, {g.v:.1f}) is outside the {W}x{H} image"
+    if not (math.isfinite(g.width_px) and abs(g.width_px) <= math.hypot(W, H)):
+        return f"grasp width {g.width_px:.4g} px at ({g.u:.1f}, {g.v:.1f}) is wider than the {W}x{H} image"
+    return None
 
 
 def validate_world_grasp(g: object, obs: Observation) -> WorldGrasp:

@@ -1,0 +1,226 @@
+"""What a run measured: the identity of its protocol, policy (weights included) and settings.
+
+A run's identity is written to ``run.json`` in its output folder before the first attempt, printed in every
+report header and compared on ``--resume``: a resumed run must measure the same thing, so a mismatch is refused,
+naming each differing key with both values. Keys that only decide *how* rounds are distributed (workers, backend,
+Ray address) are not part of it.
+
+The **policy key** (:func:`policy_key`) names a policy by what it is rather than how it was spelled: for a
+checkpoint the sha256 of its weights (``network:./m.pt``, ``network:m.pt`` and a copy elsewhere are one policy),
+for a registered network without weights ``network:<name>@untrained``, for other policies the name as given
+(whitespace stripped). The CI gate keys its baseline rows by it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from grasp_sim.errors import ConfigurationError, GraspSimError
+
+#: Layout version of ``run.json``.
+RUN_FORMAT = "grasp_sim.run/1"
+#: Keys of a run identity that may differ between a run and its resume (they do not change what is measured).
+VOLATILE_KEYS = frozenset({"format", "created_utc", "workers", "backend", "address"})
+
+
+class RunMismatchError(ConfigurationError):
+    """``--resume`` into a folder whose ``run.json`` measured something else; lists every differing key."""
+
+    def __init__(self, path: Path, differences: list[tuple[str, Any, Any]]):
+        self.path, self.differences = path, differences
+        lines = [f"  {k}: {_short(a)} in the folder, {_short(b)} now" for k, a, b in differences]
+        super().__init__(
+            f"--resume refused: {path} was made with other settings ({len(differences)} differ):\n"
+            + "\n".join(lines)
+            + "\nchoose another --out, or rerun with the folder's settings"
+        )
+
+
+def _short(v: Any) -> str:
+    s = json.dumps(v, sort_keys=True, default=str)
+    return s if len(s) <= 160 else s[:157] + "..."
+
+
+def sha256_text(text: str) -> str:
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def checkpoint_path(policy: str) -> Path | None:
+    """The weights file a ``network:<path>`` policy string names (``.pt``/``.pth``; a ``.json`` manifest names its
+    weights), resolved to an absolute path; None for any other policy string."""
+    if not policy.startswith("network:"):
+        return None
+    name = policy.split(":", 1)[1].strip()
+    if not name.endswith((".pt", ".pth", ".json")):
+        return None
+    return Path(name).expanduser().resolve()
+
+
+def weights_sha256(policy: str) -> str | None:
+    """sha256 of the weights a checkpoint policy string names (None for other policies); an error naming the
+    file when it cannot be read."""
+    from grasp_sim.networks.checkpoints import manifest_path, sha256_file
+
+    path = checkpoint_path(policy)
+    if path is None:
+        return None
+    if path.suffix == ".json":
+        try:
+            weights = json.loads(path.read_text())["weights"]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise ConfigurationError(f"{path}: cannot read the manifest's weights entry: {e}") from None
+        path = manifest_path(path).parent / str(weights)
+    try:
+        return sha256_file(path)
+    except OSError as e:
+        raise ConfigurationError(f"checkpoint {path} cannot be read: {e.strerror or e}") from None
+
+
+def policy_key(policy: str) -> str:
+    """A policy's identity for baselines and comparisons (see the module docstring)."""
+    p = policy.strip()
+    digest = weights_sha256(p)
+    if digest is not None:
+        return f"network@sha256:{digest}"
+    if p.startswith("network:"):
+        name = p.split(":", 1)[1].strip()
+        if ":" not in name:  # a registered name: random weights (plug-in factories may load their own)
+            return f"network:{name}@untrained"
+        return f"network:{name}"
+    return p
+
+
+def policy_identity(policy: str, policy_obj: Any | None = None) -> dict[str, Any]:
+    """The policy part of a run's identity: the string as given, its key, and for networks the resolved weights
+    path, their sha256, the spec and the policy's settings (crop, ``min_quality``, trained or not)."""
+    out: dict[str, Any] = {"policy": policy, "policy_key": policy_key(policy)}
+    path = checkpoint_path(policy)
+    if path is not None:
+        out["weights"] = str(path)
+        out["weights_sha256"] = out["policy_key"].split(":", 1)[1]
+    if policy_obj is not None:
+        try:
+            desc = policy_obj.describe()
+        except Exception as e:  # a plug-in's describe() that raises is a configuration error of its own
+            raise ConfigurationError(f"policy {policy!r}: describe() raised {type(e).__name__}: {e}") from e
+        out["settings"] = json.loads(json.dumps(desc, sort_keys=True, default=str))
+    return out
+
+
+def protocol_identity(protocol: Any) -> dict[str, Any]:
+    """The protocol part: its name, the sha256 of its resolved content, and the settings a report header shows."""
+    from grasp_sim.world.camera import get_camera_preset
+
+    content = protocol.to_dict()
+    return {
+        "protocol": protocol.name,
+        "protocol_sha256": sha256_text(json.dumps(content, sort_keys=True, default=str)),
+        "scene": protocol.scene,
+        "seed": protocol.seed,
+        "trials": protocol.attempts_per_object if protocol.scene == "single" else protocol.rounds,
+        "appearance": protocol.appearance.to_dict(),
+        "noise": protocol.noise or get_camera_preset(protocol.camera).noise,  # None: the camera preset's
+        "camera": protocol.camera,
+        "arm": protocol.arm,
+        "gripper": protocol.gripper,
+    }
+
+
+def run_identity(
+    protocol: Any,
+    policy: str,
+    policy_obj: Any | None = None,
+    *,
+    refine: bool = False,
+    workers: int = 1,
+    backend: str = "process",
+    attempt_timeout: float | None = None,
+) -> dict[str, Any]:
+    """Everything ``run.json`` holds (see the module docstring)."""
+    import datetime as _dt
+
+    from grasp_sim import __version__
+
+    return {
+        "format": RUN_FORMAT,
+        **protocol_identity(protocol),
+        **policy_identity(policy, policy_obj),
+        "refine": bool(refine),
+        "attempt_timeout": attempt_timeout,
+        "grasp_sim_version": __version__,
+        "workers": workers,
+        "backend": backend,
+        "created_utc": _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
+    }
+
+
+def differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[tuple[str, Any, Any]]:
+    """``(key, old value, new value)`` for every identity key (nested with dots) that differs, volatile keys
+    aside. ``policy`` itself is compared through ``policy_key`` (``./m.pt`` and ``m.pt`` are one policy) and
+    ``weights`` through ``weights_sha256``."""
+    skip = set(VOLATILE_KEYS) | {"policy", "weights"}
+    out: list[tuple[str, Any, Any]] = []
+
+    def walk(prefix: str, a: Any, b: Any) -> None:
+        if isinstance(a, Mapping) and isinstance(b, Mapping):
+            for k in sorted(set(a) | set(b), key=str):
+                if not prefix and k in skip:
+                    continue
+                walk(f"{prefix}{k}" if not prefix else f"{prefix}.{k}", a.get(k, "<absent>"), b.get(k, "<absent>"))
+        elif a != b:
+            out.append((prefix, a, b))
+
+    walk("", dict(old), dict(new))
+    return out
+
+
+def write_run_json(out_dir: Path, identity: Mapping[str, Any]) -> Path:
+    path = Path(out_dir) / "run.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(identity, indent=2, sort_keys=True, default=str) + "\n", encoding="utf-8")
+    tmp.replace(path)
+    return path
+
+
+def read_run_json(out_dir: Path) -> dict[str, Any] | None:
+    path = Path(out_dir) / "run.json"
+    if not path.exists():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise GraspSimError(f"{path}: cannot read the run's identity: {e}") from None
+    if not isinstance(data, dict):
+        raise GraspSimError(f"{path}: not a run identity (a JSON object expected)")
+    return data
+
+
+def check_resume(out_dir: Path, identity: Mapping[str, Any]) -> None:
+    """Raise :class:`RunMismatchError` when ``out_dir/run.json`` differs from ``identity`` (volatile keys aside)."""
+    old = read_run_json(out_dir)
+    if old is None:
+        return
+    diff = differences(old, identity)
+    if diff:
+        raise RunMismatchError(Path(out_dir) / "run.json", diff)
+
+
+__all__ = [
+    "RUN_FORMAT",
+    "RunMismatchError",
+    "check_resume",
+    "checkpoint_path",
+    "differences",
+    "policy_identity",
+    "policy_key",
+    "protocol_identity",
+    "read_run_json",
+    "run_identity",
+    "weights_sha256",
+    "write_run_json",
+]
