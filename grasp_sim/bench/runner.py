@@ -106,6 +106,7 @@ class RoundTask:
     video_path: str | None = None  # write an MP4 of this round's motion here
     attempt_timeout: float | None = None  # s: a policy that takes longer per attempt is cut off (policy_timeout)
     failure_figure_dir: str | None = None  # a figure of the first failed attempt of each reason goes here
+    run_id: str = ""  # one per run_protocol call: each process builds the run's policy afresh
 
 
 def round_seed(protocol_seed: int, round_index: int) -> int:
@@ -117,23 +118,40 @@ def round_seed(protocol_seed: int, round_index: int) -> int:
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_state(protocol: Protocol, policy: str, policy_kwargs: tuple) -> dict[str, Any]:
-    key = (protocol.name, protocol.scene_config(), protocol.noise, policy, policy_kwargs)
-    if _WORKER.get("key") != key:
+def _worker_state(
+    protocol: Protocol, policy: str, policy_kwargs: tuple, run_id: str = "", prebuilt: Any = None
+) -> dict[str, Any]:
+    """This process's world (kept while the scene configuration stays the same, across runs) and policy (built
+    afresh for every run: ``run_id`` differs, so no state of one run's policy leaks into another's)."""
+    from grasp_sim.errors import ConfigurationError, UnknownNameError
+
+    pkey = (policy, policy_kwargs, run_id)
+    if _WORKER.get("pkey") != pkey:
+        _WORKER.pop("pkey", None)
+        try:
+            _WORKER["policy"] = prebuilt if prebuilt is not None else build_policy(policy, dict(policy_kwargs))
+        except UnknownNameError as e:
+            import multiprocessing
+
+            if multiprocessing.parent_process() is None:
+                raise
+            raise ConfigurationError(
+                f"{e} — in a worker process: workers are started with spawn and import only modules, so a policy "
+                "registered at run time in the driver (a notebook, a script's __main__) is unknown there; "
+                "register it in an importable module or name it as package.module:factory"
+            ) from e
+        _WORKER["pkey"] = pkey
+    wkey = (protocol.scene_config(), protocol.noise)
+    if _WORKER.get("wkey") != wkey:
         from grasp_sim.grasping.execution import Executor
         from grasp_sim.policies.oracle import gripper_geometry
         from grasp_sim.world.world import World
 
-        release_worker_state()
-        pol = build_policy(policy, dict(policy_kwargs))
+        world = _WORKER.pop("world", None)
+        if world is not None:
+            world.close()
         world = World(protocol.scene_config(), noise=protocol.noise)
-        _WORKER.update(
-            key=key,
-            world=world,
-            executor=Executor(world),
-            policy=pol,
-            gripper=gripper_geometry(protocol.gripper),
-        )
+        _WORKER.update(wkey=wkey, world=world, executor=Executor(world), gripper=gripper_geometry(protocol.gripper))
     return _WORKER
 
 
@@ -198,7 +216,7 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
     from grasp_sim.policies.pipeline import plan_from_output
 
     pr = task.protocol
-    st = _worker_state(pr, task.policy, task.policy_kwargs)
+    st = _worker_state(pr, task.policy, task.policy_kwargs, task.run_id)
     world, executor, policy = st["world"], st["executor"], st["policy"]
     rng = np.random.default_rng(task.seed)
     pool = world.sm.object_names
@@ -490,7 +508,9 @@ class RunSummary:
     identity: dict[str, Any] | None = None
 
 
-def preflight(protocol: Protocol, policy: str, policy_kwargs: tuple, attempt_timeout: float | None) -> dict[str, Any]:
+def preflight(
+    protocol: Protocol, policy: str, policy_kwargs: tuple, attempt_timeout: float | None, prebuilt: Any = None
+) -> dict[str, Any]:
     """Run the policy once on a real capture of round 0's scene, in this process, before any round.
 
     Raises :class:`ConfigurationError` (the run stops, exit 2) when the policy cannot be built, raises on that
@@ -498,13 +518,15 @@ def preflight(protocol: Protocol, policy: str, policy_kwargs: tuple, attempt_tim
     maps, a bad crop, something that is neither maps nor world grasps). Output with nothing usable in it (no peak
     above the threshold) is fine: a policy may see nothing graspable in one scene. Returns a few facts for the log.
     """
+    import uuid
+
     from grasp_sim.errors import AttemptFailure, ConfigurationError
     from grasp_sim.grasping.selection import validate_maps
     from grasp_sim.grasping.types import GraspMaps
     from grasp_sim.policies.base import Observation
     from grasp_sim.policies.pipeline import validate_world_grasp
 
-    st = _worker_state(protocol, policy, policy_kwargs)
+    st = _worker_state(protocol, policy, policy_kwargs, f"preflight-{uuid.uuid4().hex}", prebuilt)
     world, pol = st["world"], st["policy"]
     rng = np.random.default_rng(round_seed(protocol.seed, 0))
     plan = plan_round(protocol, world, rng, 0)
@@ -641,9 +663,7 @@ def run_protocol(
     if has_results and not resume:
         raise OutputExistsError(f"{path} exists: pass --resume to continue it, or choose another --out")
     kw = tuple(sorted((policy_kwargs or {}).items()))
-    # ConfigurationError when the policy cannot be built; the world is built only where it will be used
-    in_process = workers == 1 and backend == "process"
-    pol = _worker_state(protocol, policy, kw)["policy"] if check or in_process else build_policy(policy, dict(kw))
+    pol = build_policy(policy, dict(kw))  # a ConfigurationError when it cannot be built
     if getattr(pol, "trained", True) is False:
         log.warning(
             "policy %s has untrained (random initial) weights: its success measures the plumbing, not a network; "
@@ -657,11 +677,12 @@ def run_protocol(
         check_resume(out_dir, identity)
         _check_records_match(path, protocol, policy, refine)
     if check:
-        preflight(protocol, policy, kw, attempt_timeout)
-    if in_process:
-        _WORKER["policy"] = build_policy(policy, dict(kw))  # a fresh policy: the check's call leaves no state
-    else:
-        release_worker_state()  # the workers build their own
+        preflight(protocol, policy, kw, attempt_timeout, prebuilt=pol)
+    if not (workers == 1 and backend == "process"):
+        release_worker_state()  # the workers build their own (in this process the world is kept for the rounds)
+    import uuid
+
+    run_id = uuid.uuid4().hex  # the rounds' policy is a fresh one: the check's call leaves no state behind
     write_run_json(out_dir, identity)
     done_rounds: set[int] = set()
     if path.exists():
@@ -682,6 +703,7 @@ def run_protocol(
             str(out_dir / "videos" / f"{protocol.name}_round{r:04d}.mp4") if r < videos else None,
             attempt_timeout,
             fail_dir,
+            run_id,
         )
         for r in _round_order(protocol)
         if r not in done_rounds

@@ -84,12 +84,12 @@ class DatasetError(GraspSimError, ValueError):
 
 
 class SampleError(DatasetError):
-    """A missing or unreadable file of one sample; ``path`` names it."""
+    """A missing or unreadable file of one sample; ``path`` names it, ``problem`` says what is wrong."""
 
-    def __init__(self, path: Path | str, reason: str):
+    def __init__(self, path: Path | str, problem: str):
         self.path = Path(path)
-        self.reason = reason
-        super().__init__(f"{self.path}: {reason}")
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}")
 
 
 class DatasetWarning(UserWarning):
