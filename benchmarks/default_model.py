@@ -39,7 +39,7 @@ def run_cell(protocol: str, policy: str, refine: bool, trials: int, seed: int, w
     pr = replace(load_protocol(protocol).with_counts(trials), seed=seed)
     s = run_protocol(pr, policy, out, workers=workers, resume=True, progress=False, figures=0, refine=refine)
     meta = {"protocol": pr.name, "policy": policy, "refinement": "on" if refine else "off", "seed": seed}
-    write_report(s.records, out, meta=meta)
+    write_report(s.records, out, meta=meta, identity=s.identity)
     n, k = len(s.records), sum(r.success for r in s.records)
     lo, hi = wilson_interval(k, n)
     return {"successes": k, "attempts": n, "rate": k / n if n else None, "ci": [lo, hi], "wall_s": s.wall_time}

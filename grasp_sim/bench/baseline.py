@@ -50,19 +50,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from grasp_sim.bench.outcomes import ERROR_REASONS
 from grasp_sim.bench.report import CRITERIA, attempt_object
 from grasp_sim.bench.results import AttemptRecord
 from grasp_sim.bench.stats import two_proportion_test
+from grasp_sim.bench.verdict import DEFAULT_MAX_ERROR_SHARE
 from grasp_sim.errors import ConfigurationError, GraspSimError
 
 #: Version of the baseline file layout (1: rows keyed by the policy string as typed; 2: by policy identity).
 BASELINE_FORMAT = 2
 #: Default significance level of the regression test.
 DEFAULT_ALPHA = 0.01
-#: Outcome reasons that mean the attempt measured nothing about grasping (the policy or the simulation failed).
-ERROR_REASONS: tuple[str, ...] = ("policy_error", "policy_timeout", "worker_crash", "unstable_sim")
-#: An entry with at least this fraction of errored attempts fails the gate.
-ERRORED_FRACTION = 0.5
+#: An entry with at least this fraction of errored attempts (reasons in ERROR_REASONS) fails the gate.
+ERRORED_FRACTION = DEFAULT_MAX_ERROR_SHARE
 #: The project's committed baseline (``make bench-ci`` / ``make baseline``).
 DEFAULT_BASELINE = Path(__file__).resolve().parents[2] / "benchmarks" / "baselines" / "ci.json"
 #: Layout version of ``comparison.json``.

@@ -1,4 +1,4 @@
-"""Sweeps: a grid of policies × protocols × arm/gripper × camera noise, run into one results folder.
+"""Sweeps: a grid of policies × protocols × arm/gripper × camera noise × appearance, run into one results folder.
 
 A sweep file (TOML)::
 
@@ -7,16 +7,24 @@ A sweep file (TOML)::
     protocols = ["single", "clutter"]    # required: protocol names or .toml paths (relative to the sweep file)
     robots = ["ur5/robotiq_2f85", "ur3/onrobot_rg2"]   # arm/gripper pairs; default: each protocol's own
     noise = ["none", "realsense_d435"]   # depth-noise models; default: each protocol's own
+    appearance = ["plain", "wood_soft", {table = "random", lighting = "random", seed = 3}]
+                                         # named appearances (grasp_sim.world.appearance.APPEARANCES) or inline
+                                         # tables (table and lighting required, seed optional);
+                                         # default: each protocol's own
     refine = [false, true]               # or a single bool; default false
-    trials = 10                          # attempts per object (single) or rounds; default: each protocol's own
+    trials = 10                          # attempts per object (single) or rounds; default: each protocol's own;
+                                         # or per protocol: trials = {single = 2, clutter = 6}
     seed = 0                             # default: each protocol's own seed
     workers = 2                          # defaults for the command line's --workers / --backend
     backend = "process"
 
 Every combination is a *cell*, run as the protocol renamed to the cell's name, e.g.
-``clutter.heuristic.ur3-onrobot_rg2.noise-none.refine``, into ``OUT/cells/<cell>/`` (``results.jsonl`` and
-``report.md/.csv/.json`` as for ``bench``). Cells of one protocol share its seed, so any two of them attempt the
-same scenes and ``python -m grasp_sim compare OUT/cells/<a> OUT/cells/<b>`` is a paired comparison.
+``clutter.heuristic.ur3-onrobot_rg2.noise-none.appearance-wood_soft.refine`` (an inline appearance is named
+``appearance-<table>-<lighting>``, plus ``-seed<N>`` for a non-zero seed), into ``OUT/cells/<cell>/``
+(``results.jsonl`` and ``report.md/.csv/.json`` as for ``bench``). Cells of one protocol share its seed, so any
+two of them attempt the same scenes and ``python -m grasp_sim compare OUT/cells/<a> OUT/cells/<b>`` is a paired
+comparison (across appearances too: the appearance changes the rendered colour image only, never the scene or its
+depth).
 
 Resuming: ``OUT/sweep.json`` records the grid; running the same file into the same folder again (``--resume``)
 skips finished rounds of every cell and runs the rest. A different grid in that folder is refused, naming the
@@ -40,14 +48,17 @@ from grasp_sim.bench.report import per_scene_table, write_report
 from grasp_sim.bench.results import AttemptRecord, scan_results
 from grasp_sim.bench.runner import BACKENDS, DEFAULT_ATTEMPT_TIMEOUT
 from grasp_sim.bench.stats import wilson_interval
-from grasp_sim.errors import SceneFileError, UnknownNameError
+from grasp_sim.errors import OutputExistsError, SceneFileError, UnknownNameError
+from grasp_sim.world.appearance import APPEARANCES, Appearance
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-_KEYS = {"name", "policies", "protocols", "robots", "noise", "refine", "trials", "seed", "workers", "backend"}
+_KEYS = {
+    "name", "policies", "protocols", "robots", "noise", "appearance", "refine", "trials", "seed", "workers", "backend"
+}
 
 
 @dataclass(frozen=True)
@@ -58,9 +69,13 @@ class Cell:
     protocol: Protocol
     policy: str
     refine: bool
+    #: The sweep's name for the cell's appearance (a named one, or ``table-lighting[-seedN]`` for an inline
+    #: table); ``None`` when the sweep has no appearance axis (the protocol's own appearance).
+    appearance: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         p = self.protocol
+        a = p.appearance
         return {
             "cell": self.name,
             "protocol": p.name,
@@ -68,6 +83,10 @@ class Cell:
             "arm": p.arm,
             "gripper": p.gripper,
             "noise": p.noise or f"{p.camera} preset",
+            "appearance": self.appearance or "protocol's",
+            "table": a.table,
+            "lighting": a.lighting,
+            "appearance_seed": a.seed,
             "refine": self.refine,
             "seed": p.seed,
         }
@@ -102,6 +121,80 @@ def _str_list(data: dict, key: str, where: str, required: bool) -> list[str] | N
     if len(set(v)) != len(v):
         raise SceneFileError(f"{where}: '{key}' lists a name twice: {v}")
     return v
+
+
+_APPEARANCE_KEYS = ("table", "lighting", "seed")
+
+
+def _appearances(data: dict, where: str) -> list[tuple[str, Appearance] | None]:
+    """The ``appearance`` axis: (cell tag, appearance) per entry; ``[None]`` (the protocols' own) if absent."""
+    if "appearance" not in data:
+        return [None]
+    v = data["appearance"]
+    if isinstance(v, (str, dict)):
+        v = [v]
+    if not isinstance(v, list) or not v:
+        raise SceneFileError(
+            f"{where}: 'appearance' must be a non-empty list of appearance names or "
+            f"{{table, lighting, seed}} tables, got {v!r}"
+        )
+    out: list[tuple[str, Appearance]] = []
+    seen: dict[Appearance, object] = {}
+    for entry in v:
+        bad = f"{where}: 'appearance' entry {entry!r}"
+        if isinstance(entry, str):
+            if entry not in APPEARANCES:
+                raise SceneFileError(
+                    f"{bad}: unknown appearance; valid appearance names: {', '.join(sorted(APPEARANCES))} "
+                    "(or a table {table = ..., lighting = ..., seed = ...})"
+                )
+            tag, look = entry, APPEARANCES[entry]
+        elif isinstance(entry, dict):
+            unknown = sorted(set(entry) - set(_APPEARANCE_KEYS))
+            if unknown:
+                raise SceneFileError(f"{bad}: unknown keys {unknown}; valid keys: lighting, seed, table")
+            missing = [k for k in ("table", "lighting") if k not in entry]
+            if missing:
+                raise SceneFileError(f"{bad}: {' and '.join(repr(k) for k in missing)} required (no silent default)")
+            for k in ("table", "lighting"):
+                if not isinstance(entry[k], str):
+                    raise SceneFileError(f"{bad}: {k!r} must be a preset name, got {entry[k]!r}")
+            seed = entry.get("seed", 0)
+            if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+                raise SceneFileError(f"{bad}: 'seed' must be an integer >= 0, got {seed!r}")
+            try:
+                look = Appearance(entry["table"], entry["lighting"], seed)
+            except (UnknownNameError, ValueError) as e:
+                raise SceneFileError(f"{bad}: {e}") from None
+            tag = f"{look.table}-{look.lighting}" + (f"-seed{look.seed}" if look.seed else "")
+        else:
+            raise SceneFileError(f"{bad}: must be an appearance name or a {{table, lighting, seed}} table")
+        if look in seen:
+            raise SceneFileError(
+                f"{bad}: the same appearance as entry {seen[look]!r} ({look.describe()}, seed {look.seed})"
+            )
+        seen[look] = entry
+        out.append((tag, look))
+    return out  # type: ignore[return-value]
+
+
+def _trials(data: dict, names: list[str], where: str) -> dict[str, int | None]:
+    """``trials`` per protocol entry: an integer for all of them, or a table ``{protocol = n}``."""
+    v = data.get("trials")
+    if isinstance(v, dict):
+        unknown = sorted(set(v) - set(names))
+        if unknown:
+            raise SceneFileError(
+                f"{where}: 'trials' names protocols that are not in 'protocols': {unknown}; listed: {names}"
+            )
+        per = {n: v.get(n) for n in names}
+    else:
+        per = {n: v for n in names}
+    for n, t in per.items():
+        if t is not None and (not isinstance(t, int) or isinstance(t, bool) or t < 1):
+            entry = f"'trials' entry {n!r}" if isinstance(v, dict) else "'trials'"
+            raise SceneFileError(f"{where}: {entry} must be an integer >= 1, got {t!r}")
+    return per
 
 
 def parse_sweep(data: dict[str, Any], path: Path | None = None) -> Sweep:
@@ -142,11 +235,13 @@ def parse_sweep(data: dict[str, Any], path: Path | None = None) -> Sweep:
         for n in noises:
             if n not in NOISE_MODELS:
                 raise UnknownNameError("noise model", n, NOISE_MODELS.keys())
+    looks = _appearances(data, where)
     refine = data.get("refine", False)
     refines = refine if isinstance(refine, list) else [refine]
     if not refines or not all(isinstance(x, bool) for x in refines) or len(set(refines)) != len(refines):
         raise SceneFileError(f"{where}: 'refine' must be true, false or a list of distinct bools, got {refine!r}")
-    for key, minimum in (("trials", 1), ("seed", 0), ("workers", 1)):
+    trials = _trials(data, names, where)
+    for key, minimum in (("seed", 0), ("workers", 1)):
         v = data.get(key)
         if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < minimum):
             raise SceneFileError(f"{where}: '{key}' must be an integer >= {minimum}, got {v!r}")
@@ -155,8 +250,9 @@ def parse_sweep(data: dict[str, Any], path: Path | None = None) -> Sweep:
         raise UnknownNameError("backend", backend, BACKENDS)
 
     cells = []
-    for proto, policy, pair, noise, ref in itertools.product(protocols, policies, pairs, noises, refines):
-        p = proto.with_counts(data.get("trials"))
+    grid = itertools.product(zip(names, protocols, strict=True), policies, pairs, noises, looks, refines)
+    for (entry, proto), policy, pair, noise, look, ref in grid:
+        p = proto.with_counts(trials[entry])
         if data.get("seed") is not None:
             p = replace(p, seed=data["seed"])
         parts = [proto.name, _tag(policy)]
@@ -166,10 +262,13 @@ def parse_sweep(data: dict[str, Any], path: Path | None = None) -> Sweep:
         if noise is not None:
             p = replace(p, noise=noise)
             parts.append(f"noise-{noise}")
+        if look is not None:
+            p = replace(p, appearance=look[1])
+            parts.append(f"appearance-{_tag(look[0])}")
         if ref:
             parts.append("refine")
         name = ".".join(parts)
-        cells.append(Cell(name, replace(p, name=name), policy, ref))
+        cells.append(Cell(name, replace(p, name=name), policy, ref, look[0] if look else None))
     return Sweep(
         name=str(data.get("name", path.stem if path else "sweep")),
         cells=tuple(cells),
@@ -196,6 +295,10 @@ SUMMARY_COLUMNS = (
     "arm",
     "gripper",
     "noise",
+    "appearance",
+    "table",
+    "lighting",
+    "appearance_seed",
     "refine",
     "attempts",
     "successes",
@@ -248,14 +351,17 @@ def render_summary(sweep: Sweep, rows: list[dict[str, Any]]) -> str:
     lines = [
         f"# Sweep {sweep.name}: {len(rows)} cells",
         "",
-        "| Cell | Policy | Protocol | Arm / gripper | Noise | Refine | Grasp success | 95% CI | Executed | "
-        "Declutter | Status |",
-        "|---|---|---|---|---|---|---:|---:|---:|---:|---|",
+        "| Cell | Policy | Protocol | Arm / gripper | Noise | Appearance | Refine | Grasp success | 95% CI | "
+        "Executed | Declutter | Status |",
+        "|---|---|---|---|---|---|---|---:|---:|---:|---:|---|",
     ]
     for r in rows:
+        look = Appearance(r["table"], r["lighting"], r["appearance_seed"]).describe()
+        if r["appearance"] != "protocol's":
+            look = f"{r['appearance']}: {look}"
         lines.append(
             f"| {r['cell']} | {r['policy']} | {r['protocol']} | {r['arm']} / {r['gripper']} | {r['noise']} | "
-            f"{'on' if r['refine'] else 'off'} | {r['successes']}/{r['attempts']} = {_pct(r['rate'])} | "
+            f"{look} | {'on' if r['refine'] else 'off'} | {r['successes']}/{r['attempts']} = {_pct(r['rate'])} | "
             f"{_pct(r['ci_low'])}–{_pct(r['ci_high'])} | {_pct(r['executed_rate'])} | "
             f"{_pct(r['declutter_rate'])} | {r['status']} |"
         )
@@ -281,7 +387,7 @@ def _check_manifest(sweep: Sweep, out: Path, resume: bool) -> None:
     grid = sweep.grid()
     if manifest.exists():
         if not resume:
-            raise FileExistsError(f"{manifest} exists: pass --resume to continue that sweep, or choose another --out")
+            raise OutputExistsError(f"{manifest} exists: pass --resume to continue that sweep, or choose another --out")
         try:
             old = json.loads(manifest.read_text())["grid"]
         except (OSError, ValueError, KeyError, TypeError) as e:
@@ -290,7 +396,14 @@ def _check_manifest(sweep: Sweep, out: Path, resume: bool) -> None:
             old_names = {c.get("cell") for c in old if isinstance(c, dict)}
             new_names = {c["cell"] for c in grid}
             diff = sorted(new_names ^ old_names)
-            detail = f"cells only in one of them: {diff[:6]}" if diff else "the same cells with other settings"
+            if diff:
+                detail = f"cells only in one of them: {diff[:6]}"
+            else:
+                by_name = {c.get("cell"): c for c in old if isinstance(c, dict)}
+                keys = sorted(
+                    {k for c in grid for k in set(c) | set(by_name[c["cell"]]) if c.get(k) != by_name[c["cell"]].get(k)}
+                )
+                detail = f"the same cells with other settings: {', '.join(keys) or 'their order'}"
             raise SceneFileError(
                 f"{out} holds a different sweep ({detail}); use another --out, or the same sweep file to resume"
             )
@@ -334,7 +447,9 @@ def run_sweep(
             attempt_timeout=attempt_timeout,
         )
         meta = {**cell.to_dict(), "sweep": sweep.name}
-        write_report(summary.records, d, published=cell.protocol.published or None, meta=meta)
+        write_report(
+            summary.records, d, published=cell.protocol.published or None, meta=meta, identity=summary.identity
+        )
         write_summary(sweep, out)
     return write_summary(sweep, out)
 
