@@ -32,7 +32,7 @@ test:
 RUN_TAG = $(subst /,_,$(subst :,_,$(POLICY)))$(if $(filter 1,$(REFINE)),-refine,)
 bench:
 	$(PY) -m grasp_sim bench --protocol $(SCENE) --policy $(POLICY) --workers $(WORKERS) --seed $(SEED) \
-		--out $(OUT)/$(SCENE)-$(RUN_TAG) $(if $(TRIALS),--trials $(TRIALS),) $(if $(filter 1,$(REFINE)),--refine,)
+		--out $(OUT)/$(SCENE)-$(RUN_TAG) $(if $(TRIALS),--trials $(TRIALS),) $(if $(filter 1,$(REFINE)),--refine,--no-refine)
 
 sweep:
 	$(PY) -m grasp_sim sweep benchmarks/sweeps/$(SWEEP).toml --workers $(WORKERS) --out $(OUT)/sweeps/$(SWEEP) --resume

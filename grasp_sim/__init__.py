@@ -14,7 +14,15 @@ from grasp_sim.bench.protocols import Protocol, list_protocols, load_protocol  #
 from grasp_sim.bench.report import build_report, render_markdown, write_report  # noqa: E402
 from grasp_sim.bench.results import AttemptRecord, ResultsWriter, read_records  # noqa: E402
 from grasp_sim.bench.runner import run_protocol  # noqa: E402
-from grasp_sim.errors import GraspSimError, SceneFileError, UnknownNameError, WorkspaceError  # noqa: E402
+from grasp_sim.errors import (  # noqa: E402
+    AttemptFailure,
+    ConfigurationError,
+    GraspSimError,
+    SceneFileError,
+    UnknownNameError,
+    WorkspaceError,
+)
+from grasp_sim.evaluation import Evaluation, evaluate  # noqa: E402
 from grasp_sim.grasping.execution import ExecutionConfig, Executor  # noqa: E402
 from grasp_sim.grasping.motion import ArmIK  # noqa: E402
 from grasp_sim.grasping.selection import deproject_grasp, select_grasps  # noqa: E402
@@ -33,6 +41,9 @@ __version__ = "0.1.0"
 
 __all__ = [
     "FAILURE_REASONS",
+    "AttemptFailure",
+    "ConfigurationError",
+    "Evaluation",
     "RGBD",
     "Appearance",
     "ArmIK",
@@ -58,6 +69,7 @@ __all__ = [
     "WorkspaceError",
     "WorldGrasp",
     "build_report",
+    "evaluate",
     "build_scene",
     "compare_to_baseline",
     "deproject_grasp",

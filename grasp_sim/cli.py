@@ -53,6 +53,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     out = Path(args.out or f"results/{protocol.name}-{args.policy.replace(':', '_')}")
     if args.policy == "heuristic":
         print(f"policy: heuristic (the classical depth-only baseline; make bench runs {DEFAULT_MODEL} refined)")
+    from grasp_sim.bench.runner import default_refine
+
+    refine = default_refine(args.policy) if args.refine is None else args.refine
     summary = run_protocol(
         protocol,
         args.policy,
@@ -61,7 +64,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         resume=args.resume,
         progress=not args.quiet,
         figures=args.figures,
-        refine=args.refine,
+        refine=refine,
         videos=args.videos,
         backend=args.backend,
         address=args.address,
@@ -477,7 +480,13 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--figures", type=_nonneg_int, default=4, help="rounds whose first attempt gets a figure")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.add_argument("--videos", type=_nonneg_int, default=0, help="rounds recorded as MP4 (side view) in OUT/videos")
-    b.add_argument("--refine", action="store_true", help="refine the top-5 peaks on the depth image (reported as such)")
+    b.add_argument(
+        "--refine",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="refine the top-5 peaks on the depth image (reported as such); default: on for network policies, "
+        "off for the oracle and the heuristic (as make bench)",
+    )
     b.add_argument(
         "--max-error-share",
         type=_fraction,

@@ -80,6 +80,18 @@ def weights_sha256(policy: str) -> str | None:
         raise ConfigurationError(f"checkpoint {path} cannot be read: {e.strerror or e}") from None
 
 
+def parameters_sha256(module: Any) -> str:
+    """sha256 over a torch module's state: each tensor's name, dtype, shape and bytes, in state_dict order."""
+    h = hashlib.sha256()
+    for name, t in module.state_dict().items():
+        import torch
+
+        t = t.detach().cpu().contiguous()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
+
+
 def policy_key(policy: str) -> str:
     """A policy's identity for baselines and comparisons (see the module docstring)."""
     p = policy.strip()
@@ -102,6 +114,11 @@ def policy_identity(policy: str, policy_obj: Any | None = None) -> dict[str, Any
     if path is not None:
         out["weights"] = str(path)
         out["weights_sha256"] = out["policy_key"].split(":", 1)[1]
+    module = getattr(policy_obj, "module", None)
+    if path is None and module is not None and hasattr(module, "state_dict"):
+        # a network given as an object: named by its parameters (names, shapes, dtypes and bytes)
+        out["weights_sha256"] = parameters_sha256(module)
+        out["policy_key"] = f"network@params-sha256:{out['weights_sha256']}"
     if policy_obj is not None:
         try:
             desc = policy_obj.describe()

@@ -107,6 +107,7 @@ class RoundTask:
     attempt_timeout: float | None = None  # s: a policy that takes longer per attempt is cut off (policy_timeout)
     failure_figure_dir: str | None = None  # a figure of the first failed attempt of each reason goes here
     run_id: str = ""  # one per run_protocol call: each process builds the run's policy afresh
+    policy_blob: bytes | None = None  # a pickled Policy object (run_protocol given an object, not a name)
 
 
 def round_seed(protocol_seed: int, round_index: int) -> int:
@@ -119,7 +120,12 @@ _WORKER: dict[str, Any] = {}
 
 
 def _worker_state(
-    protocol: Protocol, policy: str, policy_kwargs: tuple, run_id: str = "", prebuilt: Any = None
+    protocol: Protocol,
+    policy: str,
+    policy_kwargs: tuple,
+    run_id: str = "",
+    prebuilt: Any = None,
+    blob: bytes | None = None,
 ) -> dict[str, Any]:
     """This process's world (kept while the scene configuration stays the same, across runs) and policy (built
     afresh for every run: ``run_id`` differs, so no state of one run's policy leaks into another's)."""
@@ -129,7 +135,7 @@ def _worker_state(
     if _WORKER.get("pkey") != pkey:
         _WORKER.pop("pkey", None)
         try:
-            _WORKER["policy"] = prebuilt if prebuilt is not None else build_policy(policy, dict(policy_kwargs))
+            _WORKER["policy"] = prebuilt if prebuilt is not None else build_policy(policy, dict(policy_kwargs), blob)
         except UnknownNameError as e:
             import multiprocessing
 
@@ -163,13 +169,18 @@ def release_worker_state() -> None:
     _WORKER.clear()
 
 
-def build_policy(policy: str, policy_kwargs: dict[str, Any] | None = None):
-    """``make_policy(policy, **policy_kwargs)``, with any failure turned into a :class:`ConfigurationError` that
-    names the policy (an import error, a raising factory, a checkpoint that does not load)."""
+def build_policy(policy: str, policy_kwargs: dict[str, Any] | None = None, blob: bytes | None = None):
+    """``make_policy(policy, **policy_kwargs)`` (or the pickled policy object ``blob``), with any failure turned
+    into a :class:`ConfigurationError` that names the policy (an import error, a raising factory, a checkpoint
+    that does not load, a class a worker cannot import)."""
     from grasp_sim.errors import ConfigurationError, GraspSimError
     from grasp_sim.policies import make_policy
 
     try:
+        if blob is not None:
+            import pickle
+
+            return pickle.loads(blob)
         return make_policy(policy, **(policy_kwargs or {}))
     except ConfigurationError:
         raise
@@ -216,7 +227,7 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
     from grasp_sim.policies.pipeline import plan_from_output
 
     pr = task.protocol
-    st = _worker_state(pr, task.policy, task.policy_kwargs, task.run_id)
+    st = _worker_state(pr, task.policy, task.policy_kwargs, task.run_id, blob=task.policy_blob)
     world, executor, policy = st["world"], st["executor"], st["policy"]
     rng = np.random.default_rng(task.seed)
     pool = world.sm.object_names
@@ -614,9 +625,70 @@ def _check_out_dir(out_dir: Path) -> None:
         raise ResultsFileError(f"the output folder {out_dir} is not writable")
 
 
+def default_refine(policy_name: str) -> bool:
+    """The refinement default of ``make bench``, the CLI and :func:`grasp_sim.evaluate`: on for networks (named
+    ``network:...`` or given as a network object), off for every other policy (the oracle and the heuristic are
+    the unrefined baselines)."""
+    return policy_name.startswith(("network:", "object:network:"))
+
+
+def policy_source(policy: Any, policy_kwargs: dict[str, Any] | None = None) -> tuple[str, bytes | None]:
+    """``(policy name for the records, pickled policy object or None)`` for what :func:`run_protocol` was given:
+
+    * a name (``"oracle"``, ``"network:path.pt"``, ``"pkg.mod:factory"``) — built by name in every process;
+    * a :class:`~grasp_sim.policies.base.Policy` object — named ``object:<module>.<class>`` and sent to every
+      worker pickled (its class must be importable there: defined in a module, or in a script's ``__main__``
+      behind the ``if __name__ == "__main__":`` guard that spawned processes need);
+    * an ``(nn.Module, NetworkSpec)`` pair — wrapped in a :class:`~grasp_sim.policies.network.NetworkPolicy`
+      (named ``object:network:<spec name>``).
+    """
+    import pickle
+
+    from grasp_sim.errors import ConfigurationError
+    from grasp_sim.policies.base import Policy
+
+    if isinstance(policy, str):
+        if not policy.strip():
+            raise ConfigurationError("the policy name is empty")
+        return policy.strip(), None
+    if policy_kwargs:
+        raise ConfigurationError(
+            f"policy keyword arguments {sorted(policy_kwargs)} are for a policy given by name; "
+            f"{type(policy).__name__} is already built"
+        )
+    if isinstance(policy, tuple) and len(policy) == 2:
+        from torch import nn
+
+        from grasp_sim.networks.base import NetworkSpec
+        from grasp_sim.policies.network import NetworkPolicy
+
+        module, spec = policy
+        if not isinstance(module, nn.Module) or not isinstance(spec, NetworkSpec):
+            raise ConfigurationError(
+                "a policy pair must be (torch.nn.Module, grasp_sim.networks.NetworkSpec), got "
+                f"({type(module).__name__}, {type(spec).__name__})"
+            )
+        policy = NetworkPolicy(module, spec, trained=True)
+        name = f"object:network:{spec.name}"
+    elif isinstance(policy, Policy):
+        name = f"object:{type(policy).__module__}.{type(policy).__qualname__}"
+    else:
+        raise ConfigurationError(
+            f"a policy is a name, a grasp_sim Policy or an (nn.Module, NetworkSpec) pair; got {type(policy).__name__}"
+        )
+    try:
+        blob = pickle.dumps(policy)
+    except Exception as e:
+        raise ConfigurationError(
+            f"policy object {name} cannot be pickled for the worker processes ({type(e).__name__}: {e}); make it "
+            "picklable (module-level class, no open handles) or pass a name / package.module:factory"
+        ) from e
+    return name, blob
+
+
 def run_protocol(
     protocol: Protocol,
-    policy: str,
+    policy: Any,
     out_dir: Path,
     workers: int = 1,
     policy_kwargs: dict[str, Any] | None = None,
@@ -632,6 +704,7 @@ def run_protocol(
 ) -> RunSummary:
     """Run every round of ``protocol`` not yet in ``out_dir/results.jsonl`` and return all its records.
 
+    policy: a name, a Policy object or an ``(nn.Module, NetworkSpec)`` pair (see :func:`policy_source`).
     Before any round: the policy is built and run once on round 0's first capture in this process
     (:func:`preflight`, skipped with ``check=False``), its identity is compared with ``out_dir/run.json`` when
     resuming (:class:`~grasp_sim.bench.identity.RunMismatchError` names each differing key) and written there.
@@ -662,8 +735,9 @@ def run_protocol(
     has_results = path.exists() and path.stat().st_size > 0
     if has_results and not resume:
         raise OutputExistsError(f"{path} exists: pass --resume to continue it, or choose another --out")
+    policy, blob = policy_source(policy, policy_kwargs)
     kw = tuple(sorted((policy_kwargs or {}).items()))
-    pol = build_policy(policy, dict(kw))  # a ConfigurationError when it cannot be built
+    pol = build_policy(policy, dict(kw), blob)  # a ConfigurationError when it cannot be built
     if getattr(pol, "trained", True) is False:
         log.warning(
             "policy %s has untrained (random initial) weights: its success measures the plumbing, not a network; "
@@ -704,6 +778,7 @@ def run_protocol(
             attempt_timeout,
             fail_dir,
             run_id,
+            blob,
         )
         for r in _round_order(protocol)
         if r not in done_rounds

@@ -93,6 +93,17 @@ class NetworkPolicy(Policy):
         module, spec = get_network(name)
         return cls(module, spec, crop=crop, trained=False, **kw)
 
+    def __getstate__(self) -> dict[str, Any]:  # the torch module reference is not picklable; it is re-imported
+        state = dict(self.__dict__)
+        state.pop("_torch", None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        import torch
+
+        self.__dict__.update(state)
+        self._torch = torch
+
     def describe(self) -> dict[str, Any]:
         return {
             **super().describe(),
