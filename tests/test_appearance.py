@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -15,12 +16,14 @@ from grasp_sim.errors import UnknownNameError  # noqa: E402
 from grasp_sim.world.appearance import (  # noqa: E402
     APPEARANCES,
     LIGHTING_PRESETS,
+    PLAIN,
     TABLE_PRESETS,
     Appearance,
     apply_appearance,
     export_textures,
     get_appearance,
     lighting_look,
+    table_look,
 )
 from grasp_sim.world.camera import Camera, CameraPose, CameraPreset, add_camera  # noqa: E402
 
@@ -121,10 +124,65 @@ def test_unknown_names_list_the_valid_ones():
 def test_registries_and_round_trip():
     assert set(TABLE_PRESETS) == {"cornell_white", "wood", "random"}
     assert set(LIGHTING_PRESETS) == {"overhead", "soft", "random"}
+    assert set(APPEARANCES) == {"plain", "default", "cornell", "wood_soft", "randomised"}
     for a in APPEARANCES.values():
         assert Appearance.from_dict(a.to_dict()) == a
     assert Appearance("random", "soft", 5).to_dict() == {"table": "random", "lighting": "soft", "seed": 5}
     assert get_appearance("randomised", seed=7) == Appearance("random", "random", 7)
+    assert PLAIN.describe() == "cornell_white/soft" and Appearance("wood", "soft", 4).describe() == "wood/soft"
+    assert Appearance("random", "soft", 3).describe() == "random/soft/seed 3"
+
+
+# --------------------------------------------------------------------------------- which appearance is used
+def test_the_plain_appearance_is_a_matte_light_untextured_table():
+    assert PLAIN == APPEARANCES["plain"] == Appearance("cornell_white", "soft")
+    table, _ = table_look(PLAIN)
+    assert table.texture is None and table.reflectance == 0.0 and table.specular <= 0.05
+    assert min(table.rgba[:3]) > 0.85  # light
+    px = table_pixels(render(PLAIN))
+    assert 150 < px.mean() < 245 and (px >= 255).mean() < 0.01  # bright under soft light, not clipped
+    assert px.std(axis=0).max() < 3.0  # no grain, no highlight
+
+
+#: The protocols every result table of the README comes from: the main, paper and CI protocols.
+MAIN_PROTOCOLS = (
+    "single", "multi", "clutter", "packed", "ci_single", "ci_clutter", "fagdnet_single", "fagdnet_multi",
+    "fagdnet_clutter", "fagdnet_adversarial", "efficient_grasp_single", "efficient_grasp_multi",
+    "efficient_grasp_clutter", "improved_gcnn_single", "lrcnn_single", "lrcnn_multi", "rs_convnet_vrep",
+)
+
+
+def test_every_main_protocol_states_the_plain_appearance():
+    tomllib = pytest.importorskip("tomllib" if sys.version_info >= (3, 11) else "tomli")
+    from grasp_sim.bench.protocols import PROTOCOLS_DIR, list_protocols, load_protocol
+
+    assert set(MAIN_PROTOCOLS) <= set(list_protocols())
+    for name in MAIN_PROTOCOLS:
+        raw = tomllib.loads((PROTOCOLS_DIR / f"{name}.toml").read_text())
+        # stated in the file (a reader sees it), not left to the dataclass default
+        assert {"table", "lighting"} <= set(raw.get("appearance", {})), name
+        assert load_protocol(name).appearance == PLAIN, name
+        assert load_protocol(name).scene_config().appearance == PLAIN, name
+
+
+def test_the_default_is_the_plain_table_and_the_dataset_generator_pins_its_own():
+    """``Appearance()`` is the plain table; the dataset generator renders the wood table it always did (sim_v1 and
+    the shipped networks were made with it), pinned by name, not by the default."""
+    from grasp_sim.bench.protocols import parse_protocol
+    from grasp_sim.data.generate import DATASET_APPEARANCE_NAME, GenerateConfig, _state
+    from grasp_sim.world.scene import SceneConfig
+
+    assert Appearance() == APPEARANCES["default"] == APPEARANCES["plain"] == Appearance("cornell_white", "soft", 0)
+    assert SceneConfig().appearance == Appearance()
+    assert APPEARANCES[DATASET_APPEARANCE_NAME] == Appearance("wood", "soft", 0)
+    world = _state(GenerateConfig(scenes=1))["world"]
+    assert world.sm.config.appearance == Appearance("wood", "soft", 0)
+    # a protocol file of one's own without [appearance] gets the plain table, and says so in its settings
+    p = parse_protocol({"scene": "single", "objects": ["box"]})
+    assert p.appearance == Appearance() and p.to_dict()["appearance"]["table"] == "cornell_white"
+    # wood is one key away
+    q = parse_protocol({"scene": "single", "objects": ["box"], "appearance": {"table": "wood", "lighting": "soft"}})
+    assert q.appearance == APPEARANCES["wood_soft"]
 
 
 def test_exported_scene_keeps_the_procedural_textures(tmp_path):

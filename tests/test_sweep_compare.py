@@ -5,6 +5,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import json
+import re
 
 import pytest
 
@@ -18,7 +19,7 @@ from grasp_sim.bench.compare import (
 )
 from grasp_sim.bench.outcomes import Outcome
 from grasp_sim.bench.results import AttemptRecord, ResultsFileError, read_records
-from grasp_sim.bench.sweep import load_sweep, parse_sweep, run_sweep
+from grasp_sim.bench.sweep import load_sweep, parse_sweep, render_summary, run_sweep, summary_rows
 from grasp_sim.cli import main
 from grasp_sim.errors import SceneFileError, UnknownNameError
 
@@ -155,6 +156,87 @@ def test_sweep_grid_names_every_cell():
 def test_bad_sweep_files_name_the_fault(data, error, text):
     with pytest.raises(error, match=text):
         parse_sweep(data)
+
+
+def test_the_appearance_axis_gives_cells_with_distinct_appearances_and_names(tmp_path):
+    from grasp_sim.world.appearance import APPEARANCES, PLAIN, Appearance
+
+    sw = parse_sweep(
+        {
+            "policies": ["oracle", "heuristic"],
+            "protocols": ["ci_single", "ci_clutter"],
+            "appearance": ["plain", "wood_soft", {"table": "random", "lighting": "random", "seed": 3}],
+            "trials": {"ci_single": 1, "ci_clutter": 2},
+        }
+    )
+    assert len(sw.cells) == 2 * 2 * 3
+    names = [c.name for c in sw.cells]
+    assert len(set(names)) == len(names)
+    by = {c.name: c for c in sw.cells}
+    plain = by["ci_single.oracle.appearance-plain"]
+    wood = by["ci_single.oracle.appearance-wood_soft"]
+    rnd = by["ci_clutter.heuristic.appearance-random-random-seed3"]
+    assert plain.protocol.appearance == PLAIN and wood.protocol.appearance == APPEARANCES["wood_soft"]
+    assert rnd.protocol.appearance == Appearance("random", "random", 3)
+    assert len({c.protocol.appearance for c in sw.cells if c.policy == "oracle"}) == 3
+    # everything else is the protocol's: the same scenes (seed), so cells pair across appearances
+    assert plain.protocol.seed == wood.protocol.seed and plain.protocol.objects == wood.protocol.objects
+    assert plain.protocol.attempts_per_object == 1 and rnd.protocol.rounds == 2
+    d = rnd.to_dict()
+    assert (d["appearance"], d["table"], d["lighting"], d["appearance_seed"]) == ("random-random-seed3", "random",
+                                                                                  "random", 3)
+    text = render_summary(sw, summary_rows(sw, tmp_path))
+    assert "| Appearance |" in text and "wood_soft: wood/soft" in text and "random/random/seed 3" in text
+    # no axis: each protocol's own appearance, shown in the summary
+    own = parse_sweep({"policies": ["oracle"], "protocols": ["ci_single"]})
+    assert own.cells[0].name == "ci_single.oracle" and own.cells[0].protocol.appearance == PLAIN
+    assert own.cells[0].to_dict()["appearance"] == "protocol's"
+    assert "| cornell_white/soft |" in render_summary(own, summary_rows(own, tmp_path))
+
+
+_ONE = {"policies": ["oracle"], "protocols": ["ci_single"]}
+
+
+@pytest.mark.parametrize(
+    "appearance, text",
+    [
+        (["plain", "marble"], r"<sweep>: 'appearance' entry 'marble': unknown appearance; valid appearance names: "
+                              r"cornell, default, plain, randomised, wood_soft"),
+        ([{"table": "marble", "lighting": "soft"}], r"'appearance' entry \{'table': 'marble'.*table preset 'marble'"),
+        ([{"table": "wood"}], r"'appearance' entry \{'table': 'wood'\}: 'lighting' required"),
+        ([{"table": "wood", "lighting": "soft", "colour": "red"}], r"'appearance' entry .*unknown keys \['colour'\]"),
+        ([{"table": "random", "lighting": "soft", "seed": -1}], r"'appearance' entry .*'seed' must be an integer"),
+        ([{"table": "wood", "lighting": 3}], r"'appearance' entry .*'lighting' must be a preset name"),
+        (["default", "plain"], r"'appearance' entry 'plain': the same appearance as entry 'default'"),
+        (["plain", {"table": "cornell_white", "lighting": "soft"}], r"the same appearance as entry 'plain'"),
+        ([3], r"'appearance' entry 3: must be an appearance name"),
+        ([], r"'appearance' must be a non-empty list"),
+    ],
+)
+def test_bad_appearance_entries_name_the_file_and_the_entry(appearance, text, tmp_path):
+    with pytest.raises(SceneFileError, match=text):
+        parse_sweep({**_ONE, "appearance": appearance})
+    f = tmp_path / "bad.toml"
+    f.write_text('policies = ["oracle"]\nprotocols = ["ci_single"]\n')
+    with pytest.raises(SceneFileError, match=re.escape(str(f))):
+        parse_sweep({**_ONE, "appearance": appearance}, f)
+
+
+def test_bad_trials_tables_name_the_protocol():
+    with pytest.raises(SceneFileError, match=r"'trials' names protocols that are not in 'protocols': \['single'\]"):
+        parse_sweep({**_ONE, "trials": {"single": 2}})
+    with pytest.raises(SceneFileError, match=r"'trials' entry 'ci_single' must be an integer >= 1, got 0"):
+        parse_sweep({**_ONE, "trials": {"ci_single": 0}})
+
+
+def test_resuming_a_sweep_whose_appearance_changed_is_refused_naming_it(tmp_path):
+    sw = parse_sweep({**_ONE, "trials": 1})
+    out = tmp_path / "out"
+    out.mkdir()
+    old = [{**c, "table": "wood"} for c in sw.grid()]  # the same cells, run on the wood table
+    (out / "sweep.json").write_text(json.dumps({"sweep": sw.name, "grid": old}))
+    with pytest.raises(SceneFileError, match="the same cells with other settings: table"):
+        run_sweep(sw, out, progress=False, resume=True)
 
 
 def test_a_sweep_runs_into_one_folder_resumes_and_compares(tmp_path, capsys):

@@ -115,8 +115,11 @@ def policy_identity(policy: str, policy_obj: Any | None = None) -> dict[str, Any
         out["weights"] = str(path)
         out["weights_sha256"] = out["policy_key"].split(":", 1)[1]
     module = getattr(policy_obj, "module", None)
-    if path is None and module is not None and hasattr(module, "state_dict"):
-        # a network given as an object: named by its parameters (names, shapes, dtypes and bytes)
+    by_object = policy.startswith("object:") or (policy.startswith("network:") and ":" in policy[len("network:"):])
+    if path is None and by_object and module is not None and hasattr(module, "state_dict"):
+        # a network given as an object or built by a plug-in factory (which may load its own weights): named by
+        # its parameters (names, shapes, dtypes and bytes). A registered name without weights is not: its random
+        # initial weights differ from process to process, and it is labelled untrained instead.
         out["weights_sha256"] = parameters_sha256(module)
         out["policy_key"] = f"network@params-sha256:{out['weights_sha256']}"
     if policy_obj is not None:

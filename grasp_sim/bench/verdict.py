@@ -139,7 +139,8 @@ def identity_lines(identity: Mapping[str, Any]) -> list[str]:
     out = [f"- **Protocol:** {i.get('protocol')} (sha256 {_short_sha(i.get('protocol_sha256'))}, {i.get('scene')})"]
     out.append(f"- **Policy:** {i.get('policy')} (key `{i.get('policy_key')}`)")
     if i.get("weights_sha256"):
-        out.append(f"- **Weights:** {i.get('weights')} (sha256 {i['weights_sha256']})")
+        where = i.get("weights") or "in memory (sha256 over the parameters)"
+        out.append(f"- **Weights:** {where} (sha256 {i['weights_sha256']})")
     elif settings.get("trained") is False:
         out.append("- **Weights:** **untrained weights** (random initial weights: this measures the plumbing only)")
     if spec:

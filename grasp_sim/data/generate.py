@@ -46,6 +46,10 @@ import numpy as np
 from grasp_sim.errors import ConfigurationError, OutputExistsError
 
 SCENE_MIX = {"single": 0.4, "multi": 0.3, "clutter": 0.3}
+#: The table and lighting of generated datasets (object colours, lights and camera height are randomised on top):
+#: the wood table under soft light, which ``sim_v1`` and the shipped networks were made with. Pinned here so the
+#: benchmark's default appearance (the plain table) does not change what the generator renders.
+DATASET_APPEARANCE_NAME = "wood_soft"
 STEREO_NOISE = ("realsense_d435", "kinect_v1", "gamma_correlated")
 
 
@@ -86,6 +90,7 @@ def _state(cfg: GenerateConfig) -> dict[str, Any]:
     key = (cfg.arm, cfg.gripper, cfg.camera, cfg.object_set)
     if _STATE.get("key") != key:
         from grasp_sim.grasping.execution import Executor
+        from grasp_sim.world.appearance import get_appearance
         from grasp_sim.world.grippers import get_gripper
         from grasp_sim.world.noise import make_noise
         from grasp_sim.world.objects import get_object_set
@@ -94,7 +99,13 @@ def _state(cfg: GenerateConfig) -> dict[str, Any]:
 
         if "world" in _STATE:
             _STATE["world"].close()
-        scene = SceneConfig(arm=cfg.arm, gripper=cfg.gripper, camera=cfg.camera, objects=get_object_set(cfg.object_set))
+        scene = SceneConfig(
+            arm=cfg.arm,
+            gripper=cfg.gripper,
+            camera=cfg.camera,
+            objects=get_object_set(cfg.object_set),
+            appearance=get_appearance(DATASET_APPEARANCE_NAME),
+        )
         world = World(scene, noise="none")
         m = world.model
         cam = world.camera.camera_id

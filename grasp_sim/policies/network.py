@@ -7,6 +7,10 @@ Crop policies (the network always sees the table at the scale it was trained at 
 * ``workspace`` — one fixed square crop centred on the workspace.
 * ``objects``  — square crops centred on the ``top_n`` largest depth blobs above the table; the crop whose best
   quality is highest wins. A crop that runs off the image is padded (depth 0 = invalid, RGB 0).
+
+The crop policy and the no-grasp threshold ``min_quality`` come from, in this order: the constructor's arguments,
+the network's spec (``NetworkSpec.crop`` / ``NetworkSpec.min_quality``, stored in its manifest), the defaults here
+(``workspace``, :attr:`NetworkPolicy.min_quality`); :meth:`NetworkPolicy.describe` records which.
 """
 
 from __future__ import annotations
@@ -20,10 +24,14 @@ import numpy as np
 
 from grasp_sim import geometry as geo
 from grasp_sim.grasping.types import CropTransform, GraspMaps
+from grasp_sim.networks.base import CROP_POLICIES as NETWORK_CROP_POLICIES
 from grasp_sim.policies.base import Observation, Policy
 from grasp_sim.policies.heuristic import height_map, workspace_mask
 
-CROP_POLICIES = ("workspace", "objects")
+#: The crop policy names, defined in :mod:`grasp_sim.networks.base` (a spec is validated against them there).
+CROP_POLICIES = NETWORK_CROP_POLICIES
+#: The crop policy when neither the constructor nor the network's spec names one.
+DEFAULT_CROP = "workspace"
 
 
 def _crop(img: np.ndarray, u0: int, v0: int, size: int) -> np.ndarray:
@@ -53,13 +61,22 @@ class NetworkPolicy(Policy):
         self,
         module: Any,
         spec: Any,
-        crop: str = "workspace",
+        crop: str | None = None,
         top_n: int = 3,
-        trained: bool = True,
+        trained: bool | None = True,
         min_quality: float | None = None,
     ):
+        """crop, min_quality: None takes the spec's value (``spec.crop``, ``spec.min_quality``), and where the
+        spec has none the default (``"workspace"``; the class attribute :attr:`min_quality`); a value given here
+        wins over the spec's."""
         import torch
 
+        if crop is not None:
+            crop_source = "argument"
+        elif getattr(spec, "crop", None) is not None:
+            crop, crop_source = spec.crop, "spec"
+        else:
+            crop, crop_source = DEFAULT_CROP, "default"
         if crop not in CROP_POLICIES:
             from grasp_sim.errors import UnknownNameError
 
@@ -67,21 +84,28 @@ class NetworkPolicy(Policy):
         self.module = module.eval()
         self.spec = spec
         self.crop_policy = crop
+        self.crop_source = crop_source
         self.top_n = top_n
         self.trained = trained
         if min_quality is not None:
             if not (isinstance(min_quality, (int, float)) and 0.0 <= min_quality < 1.0):
                 raise ValueError(f"min_quality must be a number in [0, 1), got {min_quality!r}")
             self.min_quality = float(min_quality)
+            self.min_quality_source = "argument"
+        elif getattr(spec, "min_quality", None) is not None:
+            self.min_quality = float(spec.min_quality)  # validated by NetworkSpec
+            self.min_quality_source = "spec"
+        else:
+            self.min_quality_source = "default"  # the class attribute
         self.name = f"network:{spec.name}"
         self._torch = torch
 
     @classmethod
-    def from_name(cls, name: str, checkpoint: str | None = None, crop: str = "workspace", **kw: Any) -> NetworkPolicy:
+    def from_name(cls, name: str, checkpoint: str | None = None, crop: str | None = None, **kw: Any) -> NetworkPolicy:
         """A registered network (or plug-in ``module:factory``), with weights from ``checkpoint`` if given.
 
         Without a checkpoint the network has its random initial weights: useful to check the plumbing, not to
-        score grasps.
+        score grasps. ``crop`` and ``min_quality`` (in ``kw``) default to the spec's (see :meth:`__init__`).
         """
         if checkpoint is not None or name.endswith((".pt", ".pth", ".json")):
             from grasp_sim.networks.checkpoints import load_checkpoint
@@ -91,7 +115,8 @@ class NetworkPolicy(Policy):
         from grasp_sim.networks import get_network
 
         module, spec = get_network(name)
-        return cls(module, spec, crop=crop, trained=False, **kw)
+        # a registered name has its random initial weights; a plug-in factory may have loaded its own (unknown)
+        return cls(module, spec, crop=crop, trained=None if ":" in name else False, **kw)
 
     def __getstate__(self) -> dict[str, Any]:  # the torch module reference is not picklable; it is re-imported
         state = dict(self.__dict__)
@@ -109,7 +134,9 @@ class NetworkPolicy(Policy):
             **super().describe(),
             "spec": self.spec.to_dict(),
             "crop": self.crop_policy,
+            "crop_source": self.crop_source,
             "min_quality": self.min_quality,
+            "min_quality_source": self.min_quality_source,
             "trained": self.trained,
         }
 

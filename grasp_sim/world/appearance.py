@@ -6,8 +6,9 @@ data; nothing is read from or written to disk.
 
 Table presets (:data:`TABLE_PRESETS`):
 
-* ``"cornell_white"`` — matte near-white (0.93 grey), untextured, like the white backgrounds of the Cornell
-  grasping dataset.
+* ``"cornell_white"`` — matte near-white (0.93 grey, specular 0.02, no texture, no reflectance), like the white
+  backgrounds of the Cornell grasping dataset and the plain light tables of Jacquard-style and most lab set-ups.
+  Every shipped benchmark protocol uses it (the ``"plain"`` appearance below).
 * ``"wood"`` — a procedural, tileable light-oak plank texture (0.5 m tile). It is the same texture for every
   seed.
 * ``"random"`` — a seeded random colour with a seeded pattern (flat, noise, checker or stripes), repeat and
@@ -24,7 +25,18 @@ Lighting presets (:data:`LIGHTING_PRESETS`):
 
 The seed only matters for the ``"random"`` presets; the table and the lighting draw from independent streams
 (``default_rng([seed, 0])`` and ``default_rng([seed, 1])``), so changing one preset leaves the other
-unchanged.
+unchanged. A run compiles its scene once, so one seed is one look for the whole run (a ``"random"`` appearance is
+*a* random look, not a new one per scene).
+
+Which appearance a benchmark uses is a setting of its protocol, never a silent default: an RGB network can lift
+most objects on a plain table and few on the wood grain, while depth-only policies see the same depth either way.
+Every protocol under ``benchmarks/protocols/`` states ``[appearance] table = "cornell_white", lighting = "soft"``
+(:data:`PLAIN`), and sweeps take ``appearance = [...]`` as a grid axis (:mod:`grasp_sim.bench.sweep`).
+
+``Appearance()`` itself — what a protocol file of one's own without ``[appearance]`` and ``SceneConfig()`` get —
+is the same plain table under soft light. The dataset generator pins its own: the wood table under soft light
+(:data:`grasp_sim.data.generate.DATASET_APPEARANCE_NAME`), which is what the shipped networks were trained on, so
+generated datasets do not change with this default. ``tests/test_appearance.py`` checks both.
 """
 
 from __future__ import annotations
@@ -54,6 +66,7 @@ __all__ = [
     "TABLE_PRESETS",
     "LIGHTING_PRESETS",
     "APPEARANCES",
+    "PLAIN",
     "get_appearance",
     "table_look",
     "lighting_look",
@@ -265,9 +278,12 @@ LIGHTING_PRESETS: dict[str, Callable[[np.random.Generator], LightingLook]] = {
 # ------------------------------------------------------------------------------------------- appearance
 @dataclass(frozen=True)
 class Appearance:
-    """Table preset, lighting preset and seed (for the ``"random"`` presets). Recorded with every result."""
+    """Table preset, lighting preset and seed (for the ``"random"`` presets). Recorded with every result.
 
-    table: str = "wood"
+    The defaults are the plain, matte, light table under soft light (:data:`PLAIN`; see the module docstring).
+    """
+
+    table: str = "cornell_white"
     lighting: str = "soft"  # shadowless: ~40 ms cheaper per RGB capture than "overhead" on llvmpipe
     seed: int = 0
 
@@ -290,9 +306,24 @@ class Appearance:
             raise ValueError(f"unknown Appearance keys {sorted(unknown)}; valid keys: lighting, seed, table")
         return cls(**d)
 
+    @property
+    def seeded(self) -> bool:
+        """Whether the seed changes the look (a ``"random"`` table or lighting)."""
+        return "random" in (self.table, self.lighting)
 
-#: Named appearances.
+    def describe(self) -> str:
+        """Short text for tables: ``"cornell_white/soft"``, ``"random/random/seed 3"`` (the seed only if it matters)."""
+        return f"{self.table}/{self.lighting}" + (f"/seed {self.seed}" if self.seeded else "")
+
+
+#: The benchmark protocols' appearance: the plain, matte, light table (``cornell_white``) under soft light.
+PLAIN = Appearance(table="cornell_white", lighting="soft")
+assert PLAIN == Appearance()
+
+#: Named appearances. ``"default"`` is ``Appearance()``, the same as ``"plain"``, which every shipped protocol
+#: states; ``"wood_soft"`` is the dataset generator's.
 APPEARANCES: dict[str, Appearance] = {
+    "plain": PLAIN,
     "default": Appearance(),
     "cornell": Appearance(table="cornell_white", lighting="overhead"),
     "wood_soft": Appearance(table="wood", lighting="soft"),
