@@ -375,6 +375,69 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_convert_checkpoint(args: argparse.Namespace) -> int:
+    """Convert an official checkpoint (whole pickled module or state_dict) into a state_dict + manifest; say what
+    the policy will do when the training scale is not declared."""
+    import warnings
+
+    from grasp_sim.networks.checkpoints import (
+        ScaleNotDeclaredWarning,
+        convert_checkpoint,
+        load_checkpoint,
+        manifest_path,
+        missing_scale_message,
+    )
+
+    overrides = {
+        "mm_per_pixel": args.mm_per_pixel,
+        "crop": args.crop,
+        "min_quality": args.min_quality,
+        "width_scale": args.width_scale,
+        "modality": args.modality,
+        "input_size": args.input_size,
+    }
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ScaleNotDeclaredWarning)  # printed below with the default camera's numbers
+        out = convert_checkpoint(args.src, args.out, args.arch, **overrides)
+    module, spec = load_checkpoint(out)  # read back as the benchmark will (sha256, keys, shapes)
+    mmpp = f"{spec.mm_per_pixel:g} mm/px" if spec.mm_per_pixel is not None else "not declared"
+    print(
+        f"wrote {out} + {manifest_path(out)}: {spec.name} {spec.kwargs}, {spec.modality} input {spec.input_size} px, "
+        f"width_scale {spec.width_scale:g}, scale {mmpp}, crop {spec.crop or 'not set (policy default workspace)'}, "
+        f"min_quality {spec.min_quality if spec.min_quality is not None else 'not set (policy default 0.02)'}"
+    )
+    print(f"run it with: python -m grasp_sim bench --protocol single --policy network:{out}")
+    if spec.mm_per_pixel is None:
+        scale = None
+        try:  # the policy's own workspace crop, for the benchmark's default camera, arm and camera height
+            from types import SimpleNamespace
+
+            import numpy as np
+
+            from grasp_sim.policies.network import NetworkPolicy
+            from grasp_sim.world.camera import get_camera_preset
+            from grasp_sim.world.scene import ARM_LAYOUTS, CAMERA_HEIGHTS, DEFAULT_CAMERA_HEIGHT, SceneConfig
+
+            cfg = SceneConfig()
+            K = get_camera_preset(cfg.camera).K
+            height = CAMERA_HEIGHTS.get(cfg.camera, DEFAULT_CAMERA_HEIGHT)
+            T = np.eye(4)
+            T[2, 3] = height
+            ws = ARM_LAYOUTS[cfg.arm].workspace
+            obs = SimpleNamespace(rgbd=SimpleNamespace(K=K, T_world_cam=T), table_z=0.0, workspace=(*ws.x, *ws.y))
+            crop_px = NetworkPolicy(module, spec).crop_size_px(obs)
+            image_mm = 1000.0 * height / float(K[0, 0])
+            where = (
+                f"the benchmark's default camera ({cfg.camera}, {height:g} m above the table, fx {K[0, 0]:.0f} px) "
+                f"and {cfg.arm} workspace"
+            )
+            scale = (crop_px, image_mm, crop_px * image_mm / spec.input_size, where)
+        except Exception as e:  # noqa: BLE001 - the numbers are an aid; the warning goes out without them
+            logging.getLogger(__name__).debug("workspace scale not computed: %s", e)
+        print(f"warning: {missing_scale_message(spec, scale)}", file=sys.stderr)
+    return 0
+
+
 def cmd_export_scene(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -389,13 +452,91 @@ def cmd_export_scene(args: argparse.Namespace) -> int:
     plan = plan_round(pr, world, rng, args.round)
     world.reset(list(plan.placements))
     world.settle(max_time=plan.settle_time)
-    path = export_scene(world.sm, world.data.qpos, Path(args.out))
-    print(f"wrote {path}\nopen it with: python -m mujoco.viewer --mjcf={path}")
+    path = export_scene(world.sm, world.data.qpos, Path(args.out), ctrl=world.data.ctrl)
+    print(
+        f"wrote {path} (it starts from the settled scene; its controls are offsets from it)\n"
+        f"open it with: python -m mujoco.viewer --mjcf={path}"
+    )
     if args.png:
         import cv2
 
         rgbd = world.capture()
         cv2.imwrite(str(Path(args.out) / "overhead.png"), rgbd.rgb[..., ::-1])
+    return 0
+
+
+def cmd_scene_check(args: argparse.Namespace) -> int:
+    """Load a scene file, check its overlaps, settle it and render it; print how far each object moved."""
+    import math
+
+    import cv2
+    import mujoco
+    import numpy as np
+
+    from grasp_sim.world.robots import get_arm
+    from grasp_sim.world.scene import ARM_LAYOUTS, VIDEO_CAMERA_NAME, SceneConfig
+    from grasp_sim.world.scenes import OVERLAP_TOLERANCE, describe_overlap, find_overlaps, load_scene_file
+    from grasp_sim.world.world import World
+
+    arm = get_arm(args.arm).name
+    plan = load_scene_file(args.file, None, ARM_LAYOUTS[arm])  # pool None: the file's own objects
+    out = Path(args.out) if args.out else Path(f"scene_check_{Path(args.file).stem}")
+    out.mkdir(parents=True, exist_ok=True)
+    names = plan.names
+    print(f"{args.file}: {len(names)} objects, arm {arm}")
+    world = World(SceneConfig(arm=arm, objects=names))
+    renderer = mujoco.Renderer(world.model, height=480, width=640)
+    try:
+        world.reset(list(plan.placements))
+        overlaps = find_overlaps(world.model, world.data, world.sm.geom_labels, world.sm.table_geom)
+        if overlaps:
+            tol = f"{OVERLAP_TOLERANCE * 1e3:g} mm"
+            print(f"overlaps at the start (deeper than {tol}), allowed by allow_overlap = true:")
+            for o in overlaps:
+                print("  " + describe_overlap(o, names, lambda i: f"entry {i}"))
+        else:
+            print(f"no overlaps deeper than {OVERLAP_TOLERANCE * 1e3:g} mm at the start")
+        pos0 = [world.object_pos(i) for i in range(len(names))]
+        quat0 = [world.object_quat(i) for i in range(len(names))]
+        written = []
+
+        def side(name: str) -> None:
+            renderer.update_scene(world.data, camera=VIDEO_CAMERA_NAME)
+            cv2.imwrite(str(out / name), renderer.render()[..., ::-1])
+            written.append(out / name)
+
+        side("side_start.png")
+        info = world.settle(max_time=plan.settle_time)
+        state = "settled" if info.settled else "still moving at the time cap"
+        print(f"settling: {state} after {info.time:.2f} s of simulated time")
+        print(f"{'entry':>5}  {'object':18s} {'moved_mm':>9} {'turned_deg':>10} {'tilt_deg':>8}")
+        for i, name in enumerate(names):
+            if i in info.off_table:
+                print(f"{i:5d}  {name:18s} left the table while settling (taken out of the scene)")
+                continue
+            moved = 1e3 * float(np.linalg.norm(world.object_pos(i) - pos0[i]))
+            q1 = world.object_quat(i)
+            turned = math.degrees(2.0 * math.acos(min(1.0, abs(float(np.dot(quat0[i], q1))))))
+            rot = np.zeros(9)
+            mujoco.mju_quat2Mat(rot, q1)
+            tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(rot[8])))))  # the body z axis from vertical
+            print(f"{i:5d}  {name:18s} {moved:9.1f} {turned:10.1f} {tilt:8.1f}")
+        rgbd = world.capture()  # no rng: the noiseless depth
+        cv2.imwrite(str(out / "overhead_rgb.png"), rgbd.rgb[..., ::-1])
+        depth_mm = np.clip(np.round(rgbd.depth * 1e3), 0, 65535).astype(np.uint16)
+        cv2.imwrite(str(out / "overhead_depth.png"), depth_mm)  # 16-bit, mm, 0 = no reading
+        valid = rgbd.depth > 0
+        vis = np.zeros(rgbd.depth.shape, np.uint8)
+        if valid.any():
+            lo, hi = float(rgbd.depth[valid].min()), float(rgbd.depth[valid].max())
+            vis[valid] = np.round(255.0 - 230.0 * (rgbd.depth[valid] - lo) / max(hi - lo, 1e-6)).astype(np.uint8)
+        cv2.imwrite(str(out / "overhead_depth_view.png"), cv2.applyColorMap(vis, cv2.COLORMAP_VIRIDIS))
+        written += [out / "overhead_rgb.png", out / "overhead_depth.png", out / "overhead_depth_view.png"]
+        side("side.png")
+    finally:
+        renderer.close()
+        world.close()
+    print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
 
@@ -591,12 +732,67 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--json", default=None, help="also write the numbers here")
     ev.set_defaults(fn=cmd_evaluate)
 
+    cc = sub.add_parser(
+        "convert-checkpoint",
+        help="convert an official checkpoint (whole pickled module or state_dict) into a state_dict + manifest",
+    )
+    cc.add_argument("src", help="the checkpoint file (read through the restricted unpickler: nothing in it runs)")
+    cc.add_argument("out", help="the converted weights, NAME.pt (the manifest NAME.json is written beside it)")
+    cc.add_argument(
+        "--arch",
+        required=True,
+        help="architecture: grconvnet3 (state_dict or whole pickled module, sizes read from the weights), or any "
+        "registered network for a state_dict whose keys fit (see 'networks')",
+    )
+    cc.add_argument(
+        "--mm-per-pixel",
+        type=float,
+        default=None,
+        metavar="M",
+        help="millimetres on the table per network input pixel in the training data (the policy crops at this "
+        "scale); without it the policy crops the whole workspace and a warning says what that means",
+    )
+    cc.add_argument(
+        "--crop", default=None, help="crop policy stored in the spec: objects | workspace (default: not stored)"
+    )
+    cc.add_argument(
+        "--min-quality",
+        type=float,
+        default=None,
+        metavar="Q",
+        help="best-peak quality at or below which the attempt is no_grasp, in [0, 1) (default: not stored; the "
+        "policy then uses 0.02, tuned for the shipped FAGD-Net)",
+    )
+    cc.add_argument(
+        "--width-scale",
+        type=float,
+        default=None,
+        metavar="W",
+        help="map value x W = jaw opening in input pixels: what the training divided widths by (grconvnet3 "
+        "default: input size / 2)",
+    )
+    cc.add_argument(
+        "--modality", default=None, help="depth | rgb | rgbd (grconvnet3 default: from the weights' input channels)"
+    )
+    cc.add_argument(
+        "--input-size", type=_positive_int, default=None, metavar="N", help="network input side (grconvnet3: 224)"
+    )
+    cc.set_defaults(fn=cmd_convert_checkpoint)
+
     e = sub.add_parser("export-scene", help="write a composed benchmark scene as standalone MJCF")
     e.add_argument("--protocol", required=True)
     e.add_argument("--round", type=_nonneg_int, default=0)
     e.add_argument("--out", required=True)
     e.add_argument("--png", action="store_true", help="also save the overhead camera's RGB")
     e.set_defaults(fn=cmd_export_scene)
+
+    sc = sub.add_parser(
+        "scene-check", help="check a scene file: overlaps, settling (how far objects move) and PNG renders"
+    )
+    sc.add_argument("file", help="scene TOML file ([[object]] entries, README 'Scene files')")
+    sc.add_argument("--arm", default="ur5", help="arm whose workspace the objects must lie in (default ur5)")
+    sc.add_argument("--out", default=None, help="folder for the PNGs (default ./scene_check_<file stem>)")
+    sc.set_defaults(fn=cmd_scene_check)
 
     sub.add_parser("networks", help="parameter / FLOP / latency table of the reference networks").set_defaults(
         fn=cmd_networks

@@ -19,7 +19,7 @@ MODEL = Path(__file__).resolve().parents[1] / "models" / "fagdnet_long" / "fagdn
 
 
 def _outcomes(ev):
-    return [(r.round, r.attempt, r.object, r.outcome.reason, r.outcome.lifted) for r in ev.records]
+    return sorted((r.round, r.attempt, r.object, r.outcome.reason, r.outcome.lifted) for r in ev.records)
 
 
 def _comparable(ev):

@@ -370,6 +370,8 @@ HOSTILE_ENTRY = {
         junk,
     ),
     "yaw_deg": st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(), junk),
+    "quat": st.one_of(st.lists(coords, max_size=5), st.just([0, 0, 0, 0]), st.just([1e308] * 4), junk),
+    "euler_deg": st.one_of(st.lists(coords, max_size=4), st.lists(st.floats(-1e300, 1e300), min_size=3, max_size=3)),
     "yaw": junk,
     "z": junk,
 }
@@ -386,14 +388,21 @@ def scene_dicts(draw):
             "pos": [draw(st.floats(*_ws.x)), draw(st.floats(*_ws.y))]
             + draw(st.lists(st.floats(0.0, MAX_DROP_HEIGHT), max_size=1)),
         }
-        if draw(st.booleans()):
+        orientation = draw(st.sampled_from([None, "yaw_deg", "quat", "euler_deg"]))
+        if orientation == "yaw_deg":
             e["yaw_deg"] = draw(st.floats(-720, 720))
+        elif orientation == "quat":
+            e["quat"] = draw(st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda q: any(q)))
+        elif orientation == "euler_deg":
+            e["euler_deg"] = draw(st.lists(st.floats(-720, 720), min_size=3, max_size=3))
         entries.append(e)
     d = {"object": entries}
+    if draw(st.booleans()):  # random positions overlap often: half the files allow it
+        d["allow_overlap"] = True
     for _ in range(draw(st.integers(0, 3))):
         where = draw(st.sampled_from(["entry"] * 8 + ["top", "list"]))
         if where == "top":
-            d[draw(st.sampled_from(["x", "objects", "Object"]))] = draw(junk)
+            d[draw(st.sampled_from(["x", "objects", "Object", "allow_overlap"]))] = draw(junk)
         elif where == "list":
             d["object"] = draw(st.one_of(st.just([]), junk))
         elif isinstance(d["object"], list) and d["object"]:
@@ -429,6 +438,7 @@ def test_scene_files_load_or_name_the_fault(workdir, data):
             x, y, z = pl.pos
             assert _ws.contains(x, y) and 0.0 <= z <= MAX_DROP_HEIGHT
             assert np.all(np.isfinite(pl.quat)) and abs(np.linalg.norm(pl.quat) - 1) < 1e-9
+        assert data.get("allow_overlap") is True or not plan.overlaps
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)

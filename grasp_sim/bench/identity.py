@@ -99,8 +99,10 @@ def policy_key(policy: str) -> str:
     if digest is not None:
         return f"network@sha256:{digest}"
     if p.startswith("network:"):
+        from grasp_sim.networks.registry import is_registered
+
         name = p.split(":", 1)[1].strip()
-        if ":" not in name:  # a registered name: random weights (plug-in factories may load their own)
+        if is_registered(name):  # a registered name: random weights (plug-ins and entry points may load their own)
             return f"network:{name}@untrained"
         return f"network:{name}"
     return p
@@ -115,8 +117,8 @@ def policy_identity(policy: str, policy_obj: Any | None = None) -> dict[str, Any
         out["weights"] = str(path)
         out["weights_sha256"] = out["policy_key"].split(":", 1)[1]
     module = getattr(policy_obj, "module", None)
-    by_object = policy.startswith("object:") or (policy.startswith("network:") and ":" in policy[len("network:"):])
-    if path is None and by_object and module is not None and hasattr(module, "state_dict"):
+    trained = getattr(policy_obj, "trained", True)
+    if path is None and trained is not False and module is not None and hasattr(module, "state_dict"):
         # a network given as an object or built by a plug-in factory (which may load its own weights): named by
         # its parameters (names, shapes, dtypes and bytes). A registered name without weights is not: its random
         # initial weights differ from process to process, and it is labelled untrained instead.

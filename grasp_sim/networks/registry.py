@@ -94,6 +94,11 @@ def register_network(
     return entry
 
 
+def is_registered(name: str) -> bool:
+    """Whether ``name`` is a registered network (not a plug-in factory or an entry point)."""
+    return name in _REGISTRY
+
+
 def unregister_network(name: str) -> None:
     """Remove a registered network (tests and interactive use)."""
     _REGISTRY.pop(name, None)

@@ -115,8 +115,11 @@ class NetworkPolicy(Policy):
         from grasp_sim.networks import get_network
 
         module, spec = get_network(name)
-        # a registered name has its random initial weights; a plug-in factory may have loaded its own (unknown)
-        return cls(module, spec, crop=crop, trained=None if ":" in name else False, **kw)
+        from grasp_sim.networks.registry import is_registered
+
+        # a registered name has its random initial weights; a plug-in factory or an entry point may have loaded
+        # its own (unknown: the run identity then names them by their parameters' sha256)
+        return cls(module, spec, crop=crop, trained=False if is_registered(name) else None, **kw)
 
     def __getstate__(self) -> dict[str, Any]:  # the torch module reference is not picklable; it is re-imported
         state = dict(self.__dict__)

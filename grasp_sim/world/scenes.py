@@ -12,18 +12,21 @@ Each generator is a small named function registered in :data:`SCENE_TYPES` and c
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from grasp_sim.errors import SceneFileError, WorkspaceError, lookup
 from grasp_sim.geometry import is_finite_number
-from grasp_sim.world.objects import get_object
-from grasp_sim.world.scene import ArmLayout, check_placement
+from grasp_sim.world.decompose import read_obj
+from grasp_sim.world.objects import add_object_body, get_object
+from grasp_sim.world.scene import ARM_LAYOUTS, PARK_Z, ArmLayout, _add_table, check_placement
 from grasp_sim.world.world import Placement, yaw_quat
 
 if sys.version_info >= (3, 11):
@@ -33,12 +36,29 @@ else:  # pragma: no cover
 
 
 @dataclass(frozen=True)
+class Overlap:
+    """Two objects ``a`` < ``b``, or object ``a`` and the table (``b is None``), that interpenetrate by ``depth``
+    metres (the deepest of their contacts). Indices are scene-file entries in ``ScenePlan.overlaps``, pool indices
+    from :func:`find_overlaps` on a :class:`~grasp_sim.world.world.World`."""
+
+    a: int
+    b: int | None
+    depth: float
+
+
+@dataclass(frozen=True)
 class ScenePlan:
-    """Placements for one scene plus how long to settle it (s)."""
+    """Placements for one scene plus how long to settle it (s).
+
+    A scene file's plan also carries the object name of each placement (``names``) and the overlaps it was
+    allowed to start with (``overlaps``, with ``allow_overlap = true``); both are empty for generated scenes.
+    """
 
     type: str
     placements: tuple[Placement, ...]
     settle_time: float = 1.0
+    names: tuple[str, ...] = ()
+    overlaps: tuple[Overlap, ...] = ()
 
 
 def random_quat(rng: np.random.Generator) -> tuple[float, float, float, float]:
@@ -163,15 +183,192 @@ def plan_clutter(
     return ScenePlan("clutter", tuple(pl), settle_time=3.0)
 
 
+# ------------------------------------------------------------------------------------------------ scene files
 #: The keys of a scene file's ``[[object]]`` entry.
-SCENE_FILE_KEYS = ("name", "pos", "yaw_deg")
+SCENE_FILE_KEYS = ("name", "pos", "yaw_deg", "quat", "euler_deg")
+#: The top-level keys of a scene file.
+SCENE_FILE_TOP_KEYS = ("object", "allow_overlap")
+#: The orientation keys of an entry: at most one per entry.
+ORIENTATION_KEYS = ("yaw_deg", "quat", "euler_deg")
 #: Highest start height (m) of an object in a scene file: objects rest on the table or drop from above it.
 MAX_DROP_HEIGHT = 1.0
+#: Gap (m) between an object's lowest point and the table top when its entry gives ``pos = [x, y]`` (no z).
+REST_CLEARANCE = 0.002
+#: Deepest penetration (m) between two objects, or an object and the table, that a scene file may start with.
+#: MuJoCo's contacts are soft: objects resting on each other or on the table sink by a fraction of a millimetre,
+#: and poses computed by hand to touch (a box against a box, an object at its resting height) come out a few
+#: tenths of a millimetre either way after rounding in the file. 1 mm lets those pass while any overlap that the
+#: solver has to push apart noticeably (the user's 15 mm, which became a 7.5 mm shove of each box) is refused.
+OVERLAP_TOLERANCE = 0.001
 
 
-def load_scene_file(path: str | Path, pool: Sequence[str], layout: ArmLayout) -> ScenePlan:
-    """Read a hand-made scene: ``[[object]]`` entries with ``name``, ``pos = [x, y]`` or ``[x, y, z]`` (m,
-    ``0 <= z <= MAX_DROP_HEIGHT``), and optional ``yaw_deg``. Objects are matched to the pool by name, in order.
+def quat_mul(p: Sequence[float], q: Sequence[float]) -> tuple[float, float, float, float]:
+    """Hamilton product ``p * q`` of (w, x, y, z) quaternions (the rotation ``q`` first, then ``p``)."""
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q
+    return (
+        pw * qw - px * qx - py * qy - pz * qz,
+        pw * qx + px * qw + py * qz - pz * qy,
+        pw * qy - px * qz + py * qw + pz * qx,
+        pw * qz + px * qy - py * qx + pz * qw,
+    )
+
+
+def euler_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """The (w, x, y, z) quaternion of extrinsic x-y-z Euler angles (radians): a turn of ``roll`` about the world
+    x axis, then ``pitch`` about the world y axis, then ``yaw`` about the world z axis, i.e.
+    ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (the same as intrinsic z-y'-x'': yaw, then pitch about the turned y,
+    then roll about the twice-turned x). ``euler_quat(0, 0, a) == yaw_quat(a)``."""
+    qx = (math.cos(roll / 2), math.sin(roll / 2), 0.0, 0.0)
+    qy = (math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0)
+    return quat_mul(yaw_quat(yaw), quat_mul(qy, qx))
+
+
+def _rotation_matrix(q: Sequence[float]) -> np.ndarray:
+    w, x, y, z = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+@functools.lru_cache(maxsize=64)
+def _collision_vertices(name: str) -> np.ndarray:
+    """Every vertex (n, 3) of the object's convex collision pieces, in the object frame (m)."""
+    return np.vstack([read_obj(p)[0] for p in get_object(name).collision_meshes])
+
+
+def rest_height(name: str, quat: Sequence[float], clearance: float = REST_CLEARANCE) -> float:
+    """Height (m) of the object frame that puts the lowest point of ``name``, turned by ``quat``, ``clearance``
+    above the table top (``clearance`` itself for an upright object: its frame is its bottom centre)."""
+    lowest = float((_collision_vertices(name) @ _rotation_matrix(quat)[2]).min())
+    return clearance - lowest
+
+
+@functools.lru_cache(maxsize=16)
+def _overlap_model(names: tuple[str, ...]) -> tuple[mujoco.MjModel, np.ndarray, int, np.ndarray]:
+    """A model of the table and one free body per name (the benchmark world's own geoms, from
+    :func:`~grasp_sim.world.objects.add_object_body`), the object index of each geom (-1: not an object), the
+    table's geom id and each object's free-joint qpos address; cached (compiling takes ~20 ms), read-only."""
+    spec = mujoco.MjSpec()
+    spec.compiler.degree = False
+    _add_table(spec, ARM_LAYOUTS["ur5"], with_bin=False)  # the layout only places the bin
+    for i, n in enumerate(names):
+        add_object_body(spec, get_object(n), f"obj{i}_{n}", pos=(3.0 + 0.5 * i, 3.0, PARK_Z))
+    model = spec.compile()
+    labels = -np.ones(model.ngeom, dtype=np.int32)
+    qpos_adr = np.zeros(len(names), dtype=int)
+    for i, n in enumerate(names):
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"obj{i}_{n}")
+        labels[model.geom_bodyid == body] = i
+        qpos_adr[i] = model.jnt_qposadr[model.body_jntadr[body]]
+    return model, labels, mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "table_top"), qpos_adr
+
+
+def find_overlaps(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    labels: np.ndarray,
+    table_geom: int,
+    tolerance: float = OVERLAP_TOLERANCE,
+) -> list[Overlap]:
+    """The pairs of objects (``labels[geom]`` >= 0), and objects and the table, whose contacts in ``data`` (after
+    ``mj_forward``) penetrate deeper than ``tolerance`` (m), deepest first. Works on a
+    :class:`~grasp_sim.world.world.World` (``world.sm.geom_labels``, ``world.sm.table_geom``: pool indices) and on
+    the loader's own model (entry indices)."""
+    worst: dict[tuple[int, int], float] = {}
+    for k in range(data.ncon):
+        c = data.contact[k]
+        depth = -float(c.dist)
+        if not depth > tolerance:
+            continue
+        g1, g2 = int(c.geom[0]), int(c.geom[1])
+        a, b = int(labels[g1]), int(labels[g2])
+        if a >= 0 and b >= 0 and a != b:
+            key = (min(a, b), max(a, b))
+        elif a >= 0 and g2 == table_geom:
+            key = (a, -1)
+        elif b >= 0 and g1 == table_geom:
+            key = (b, -1)
+        else:
+            continue
+        worst[key] = max(worst.get(key, 0.0), depth)
+    out = [Overlap(a, None if b < 0 else b, d) for (a, b), d in worst.items()]
+    return sorted(out, key=lambda o: (-o.depth, o.a, -1 if o.b is None else o.b))
+
+
+def placement_overlaps(
+    names: Sequence[str], poses: Sequence[tuple[Sequence[float], Sequence[float]]], tolerance: float = OVERLAP_TOLERANCE
+) -> list[Overlap]:
+    """:func:`find_overlaps` of objects ``names`` posed at ``(pos, quat)`` each, on the table (indices into
+    ``names``)."""
+    model, labels, table, qpos_adr = _overlap_model(tuple(names))
+    data = mujoco.MjData(model)  # fresh per call: the cached model is shared, never written
+    for a, (pos, quat) in zip(qpos_adr, poses, strict=True):
+        data.qpos[a : a + 3] = pos
+        data.qpos[a + 3 : a + 7] = quat
+    mujoco.mj_forward(model, data)
+    return find_overlaps(model, data, labels, table, tolerance)
+
+
+def describe_overlap(o: Overlap, names: Sequence[str], label: Callable[[int], str]) -> str:
+    """``entry 0 (box) and entry 1 (box) by 15.0 mm`` — ``label(i)`` names an object (e.g. ``entry 0``)."""
+    first = f"{label(o.a)} ({names[o.a]})"
+    other = "the table" if o.b is None else f"{label(o.b)} ({names[o.b]})"
+    return f"{first} and {other} by {o.depth * 1000:.1f} mm"
+
+
+def _orientation(e: dict, where: str, name: str) -> tuple[float, float, float, float]:
+    given = [k for k in ORIENTATION_KEYS if k in e]
+    if len(given) > 1:
+        raise SceneFileError(
+            f"{where} ({name}): {' and '.join(repr(k) for k in given)} are mutually exclusive (each sets the "
+            f"orientation); give one of {list(ORIENTATION_KEYS)}"
+        )
+    if "quat" in e:
+        q = e["quat"]
+        if not (isinstance(q, list) and len(q) == 4 and all(map(is_finite_number, q))):
+            raise SceneFileError(
+                f"{where} ({name}): 'quat' must be [w, x, y, z], four finite numbers, got {q!r}"
+            )
+        v = np.array([float(x) for x in q])
+        scale = float(np.abs(v).max())
+        if scale == 0.0:
+            raise SceneFileError(f"{where} ({name}): 'quat' {q!r} is zero: no rotation has it (use [1, 0, 0, 0])")
+        v /= scale  # no overflow in the norm for huge components
+        v /= np.linalg.norm(v)
+        return tuple(float(x) for x in v)  # type: ignore[return-value]
+    if "euler_deg" in e:
+        a = e["euler_deg"]
+        if not (isinstance(a, list) and len(a) == 3 and all(map(is_finite_number, a))):
+            raise SceneFileError(
+                f"{where} ({name}): 'euler_deg' must be [roll, pitch, yaw], three finite numbers of degrees "
+                f"(extrinsic x-y-z), got {a!r}"
+            )
+        r, p, y = (math.radians(float(x)) for x in a)
+        return euler_quat(r, p, y)
+    yaw = e.get("yaw_deg", 0.0)
+    if not is_finite_number(yaw):
+        raise SceneFileError(f"{where} ({name}): 'yaw_deg' must be a finite number of degrees, got {yaw!r}")
+    return yaw_quat(math.radians(yaw))
+
+
+def load_scene_file(
+    path: str | Path, pool: Sequence[str] | None, layout: ArmLayout, *, tolerance: float = OVERLAP_TOLERANCE
+) -> ScenePlan:
+    """Read a hand-made scene (README "Scene files"). Each ``[[object]]`` entry has ``name``, ``pos = [x, y]``
+    or ``[x, y, z]`` (m, the object frame: the bottom centre of the upright object; ``0 <= z <= MAX_DROP_HEIGHT``;
+    without z the object's lowest point is put ``REST_CLEARANCE`` above the table) and at most one orientation:
+    ``yaw_deg``, ``quat = [w, x, y, z]`` (normalised here) or ``euler_deg = [roll, pitch, yaw]`` (extrinsic
+    x-y-z, :func:`euler_quat`); no orientation is upright. Objects are matched to the pool by name, in order
+    (``pool=None``: the entries themselves are the pool, placement ``i`` is entry ``i``; see ``plan.names``).
+
+    Objects posed so that they penetrate each other or the table deeper than ``tolerance`` (m) are refused, each
+    pair named with its depth (MuJoCo's collision detection on the posed objects), unless the file's top level
+    says ``allow_overlap = true``; then they are kept in ``plan.overlaps``.
 
     Errors (:class:`~grasp_sim.errors.SceneFileError`) name the file and the entry at fault.
     """
@@ -180,14 +377,22 @@ def load_scene_file(path: str | Path, pool: Sequence[str], layout: ArmLayout) ->
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as e:  # ValueError: TOMLDecodeError, UnicodeDecodeError, a NUL in the path
         raise SceneFileError(f"{path}: cannot read scene file: {e}") from None
-    unknown = sorted(set(data) - {"object"})
+    unknown = sorted(set(data) - set(SCENE_FILE_TOP_KEYS))
     if unknown:
-        raise SceneFileError(f"{path}: unknown keys {unknown}; a scene file holds only [[object]] entries")
+        raise SceneFileError(
+            f"{path}: unknown keys {unknown}; a scene file holds [[object]] entries and 'allow_overlap'"
+        )
+    allow_overlap = data.get("allow_overlap", False)
+    if not isinstance(allow_overlap, bool):
+        raise SceneFileError(
+            f"{path}: 'allow_overlap' must be true or false (may [[object]] entries start overlapping), "
+            f"got {allow_overlap!r}"
+        )
     entries = data.get("object")
     if not isinstance(entries, list) or not entries:
         raise SceneFileError(f"{path}: needs at least one [[object]] entry")
     used: set[int] = set()
-    pl = []
+    pl, names = [], []
     for n, e in enumerate(entries):
         where = f"{path}: [[object]] entry {n}"
         if not isinstance(e, dict) or "name" not in e or "pos" not in e:
@@ -207,26 +412,43 @@ def load_scene_file(path: str | Path, pool: Sequence[str], layout: ArmLayout) ->
             raise SceneFileError(
                 f"{where} ({name}): 'pos' must be [x, y] or [x, y, z], finite numbers in metres, got {pos!r}"
             )
-        z = float(pos[2]) if len(pos) == 3 else 0.002
+        quat = _orientation(e, where, name)
+        z = float(pos[2]) if len(pos) == 3 else rest_height(name, quat)
         if not 0.0 <= z <= MAX_DROP_HEIGHT:
             raise SceneFileError(
                 f"{where} ({name}): 'pos' z = {z} m must be in [0, {MAX_DROP_HEIGHT}] m (the table top is z = 0)"
             )
-        yaw = e.get("yaw_deg", 0.0)
-        if not is_finite_number(yaw):
-            raise SceneFileError(f"{where} ({name}): 'yaw_deg' must be a finite number of degrees, got {yaw!r}")
         try:
             check_placement(layout, name, float(pos[0]), float(pos[1]))
         except WorkspaceError as err:
             raise SceneFileError(f"{where}: {err}") from None
-        cands = [i for i, p in enumerate(pool) if p == name and i not in used]
-        if not cands:
-            raise SceneFileError(
-                f"{where}: object {name!r} is not in the scene's object pool {sorted(set(pool))}"
-            )
-        used.add(cands[0])
-        pl.append(Placement(cands[0], (float(pos[0]), float(pos[1]), z), yaw_quat(math.radians(yaw))))
-    return ScenePlan("file", tuple(pl), settle_time=1.0)
+        if pool is None:
+            index = n
+        else:
+            cands = [i for i, p in enumerate(pool) if p == name and i not in used]
+            if not cands:
+                raise SceneFileError(
+                    f"{where}: object {name!r} is not in the scene's object pool {sorted(set(pool))}"
+                )
+            index = cands[0]
+        used.add(index)
+        names.append(name)
+        pl.append(Placement(index, (float(pos[0]), float(pos[1]), z), quat))
+    overlaps = placement_overlaps(names, [(p.pos, p.quat) for p in pl], tolerance)
+    if overlaps and not allow_overlap:
+        parts = "; ".join(describe_overlap(o, names, lambda i: f"entry {i}") for o in overlaps)
+        sunk = [
+            f"entry {o.a} ({names[o.a]}) rests on the table at z = {rest_height(names[o.a], pl[o.a].quat, 0.0):.4f} m"
+            for o in overlaps
+            if o.b is None
+        ]
+        hint = f" ({'; '.join(sunk)}; pos = [x, y] puts an object there)" if sunk else ""
+        raise SceneFileError(
+            f"{path}: [[object]] entries overlap at the start (deeper than {tolerance * 1000:g} mm): {parts}. "
+            f"Move the objects apart{hint}, or set allow_overlap = true at the top of the file to let the physics "
+            "push them apart while settling."
+        )
+    return ScenePlan("file", tuple(pl), settle_time=1.0, names=tuple(names), overlaps=tuple(overlaps))
 
 
 SceneFn = Callable[..., ScenePlan]
