@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import re
 import sys
 import types
 
@@ -268,3 +269,162 @@ def test_unlisted_classes_are_refused_by_name(tmp_path):
     torch.save(get_network("ggcnn2")[0], path2)  # a pickled module of some other package's class
     with pytest.raises(GlobalNotAllowed, match="grasp_sim.networks.ggcnn.GGCNN2"):
         restricted_torch_load(path2)
+
+
+# ------------------------------------------------------------------------------------------ convert-checkpoint
+def test_convert_checkpoint_cli_whole_module_pickle(tmp_path, legacy_modules, capsys):
+    from grasp_sim.cli import main
+
+    gen = legacy_modules("inference.models.grconvnet3")
+    torch.manual_seed(2)
+    net = gen(input_channels=1, channel_size=8)
+    _settle_bn(net, 1)
+    x = torch.randn(2, 1, 32, 32, generator=torch.Generator().manual_seed(6))
+    expected = _outputs(net, x)
+    src = tmp_path / "epoch_42_iou_0.93"
+    torch.save(net, src)
+    for n in ["inference.models.grasp_model", "inference.models.grconvnet3", "inference.models", "inference"]:
+        del sys.modules[n]  # the original code is not installed when we convert
+    del net, gen
+    out = tmp_path / "conv" / "grconvnet3_official.pt"
+    argv = ["convert-checkpoint", str(src), str(out), "--arch", "grconvnet3", "--mm-per-pixel", "1.2",
+            "--crop", "objects", "--min-quality", "0.05", "--width-scale", "150", "--input-size", "300"]  # fmt: skip
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    assert str(out) in captured.out and "warning" not in captured.err
+    manifest = read_manifest(out)
+    provenance = manifest["training_data"]
+    assert provenance["source_file"] == src.name and len(provenance["source_sha256"]) == 64
+    assert isinstance(torch.load(out, weights_only=True), dict)  # a plain state_dict
+    module, spec = load_checkpoint(out)
+    assert (spec.name, spec.modality, spec.input_size, spec.kwargs) == ("grconvnet3", "depth", 300, {"channel_size": 8})
+    assert spec.mm_per_pixel == 1.2 and spec.crop == "objects" and spec.min_quality == 0.05
+    assert spec.width_scale == 150.0
+    for a, b in zip(expected, _outputs(module, x), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=1e-6)
+
+
+def test_convert_checkpoint_state_dict_of_another_architecture(tmp_path):
+    from grasp_sim.networks.checkpoints import CheckpointError, convert_checkpoint
+
+    torch.manual_seed(3)
+    gg, _ = get_network("ggcnn2")
+    src = tmp_path / "ggcnn2_release.pth"
+    torch.save({"model_state_dict": gg.state_dict()}, src)
+    out = convert_checkpoint(src, tmp_path / "gg.pt", "ggcnn2", mm_per_pixel=1.5, min_quality=0.1)
+    module, spec = load_checkpoint(out)
+    assert spec.name == "ggcnn2" and spec.mm_per_pixel == 1.5 and spec.min_quality == 0.1 and spec.crop is None
+    x = torch.randn(1, 1, 32, 32)
+    for a, b in zip(_outputs(gg, x), _outputs(module, x), strict=True):
+        assert torch.equal(a, b)
+    with pytest.raises(CheckpointError, match=r"supported are grconvnet3 .*ggcnn2.*rsconvnet"):
+        convert_checkpoint(src, tmp_path / "x.pt", "resnet50", mm_per_pixel=1.0)
+    with pytest.raises(CheckpointMismatchError, match=r"as --arch lrcnn.*missing keys"):
+        convert_checkpoint(src, tmp_path / "x.pt", "lrcnn", mm_per_pixel=1.0)
+    with pytest.raises(CheckpointError, match="overwrite the source"):
+        convert_checkpoint(src, src, "ggcnn2", mm_per_pixel=1.0)
+    with pytest.raises(CheckpointError, match="unknown spec fields"):
+        convert_checkpoint(src, tmp_path / "x.pt", "ggcnn2", mm_per_pxl=1.0)
+    assert not (tmp_path / "x.pt").exists()
+
+
+def test_convert_checkpoint_refuses_a_foreign_global_without_running_it(tmp_path, capsys):
+    from grasp_sim.cli import main
+
+    marker = tmp_path / "pwned"
+    src = tmp_path / "evil.pt"
+    torch.save({"state_dict": _Evil(marker)}, src)
+    out = tmp_path / "out.pt"
+    assert main(["convert-checkpoint", str(src), str(out), "--arch", "grconvnet3", "--mm-per-pixel", "1"]) == 2
+    err = capsys.readouterr().err
+    assert re.search(r"error: pickle global (posix|os|nt)\.system is not allowed", err), err
+    assert not marker.exists()  # nothing in the pickle ran
+    assert not out.exists() and not out.with_suffix(".json").exists()  # and nothing was written
+
+
+def test_convert_checkpoint_without_scale_warns(tmp_path, capsys):
+    from grasp_sim.cli import main
+    from grasp_sim.networks.checkpoints import ScaleNotDeclaredWarning, convert_checkpoint
+
+    ours, _ = get_network("grconvnet3", channel_size=8)
+    src = tmp_path / "sd.pt"
+    torch.save(ours.state_dict(), src)
+    out = tmp_path / "gr.pt"
+    assert main(["convert-checkpoint", str(src), str(out), "--arch", "grconvnet3"]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("warning: no --mm-per-pixel given")
+    assert "--mm-per-pixel" in err and "whole workspace" in err
+    m = re.search(r"that is a (\d+)-px crop of ([\d.]+) mm per image pixel, resized to 224 px: ([\d.]+) mm", err)
+    assert m, err
+    crop_px, image_mm, input_mm = int(m[1]), float(m[2]), float(m[3])
+    assert input_mm == pytest.approx(crop_px * image_mm / 224, rel=0.01) and 1.8 < input_mm < 2.3
+    assert "Cornell" in err and "Jacquard" in err and "not published" in err
+    _, spec = load_checkpoint(out)
+    assert spec.mm_per_pixel is None and spec.crop is None and spec.min_quality is None
+    with pytest.warns(ScaleNotDeclaredWarning, match="--mm-per-pixel"):  # the Python API warns too
+        convert_checkpoint(src, tmp_path / "gr2.pt", "grconvnet3")
+
+
+# ------------------------------------------------------------------------------------------ spec policy fields
+def test_spec_min_quality_and_crop_round_trip_and_are_checked():
+    from grasp_sim.networks import NetworkSpec
+
+    spec = NetworkSpec("ggcnn2", min_quality=0.05, crop="objects", mm_per_pixel=1.5)
+    d = spec.to_dict()
+    assert d["min_quality"] == 0.05 and d["crop"] == "objects"
+    assert NetworkSpec.from_dict(json.loads(json.dumps(d))) == spec
+    assert NetworkSpec.from_dict(NetworkSpec("ggcnn2").to_dict()).min_quality is None
+    bad_values = [
+        ("min_quality", 1.0), ("min_quality", -0.1), ("min_quality", float("nan")), ("min_quality", "0.1"),
+        ("min_quality", True), ("crop", "everything"), ("mm_per_pixel", 0.0), ("mm_per_pixel", -1.0),
+    ]  # fmt: skip
+    for key, value in bad_values:
+        with pytest.raises(ValueError, match=key):
+            NetworkSpec("ggcnn2", **{key: value})
+
+
+def test_old_manifest_without_the_new_keys_loads(tmp_path):
+    module, spec = get_network("ggcnn2")
+    path = tmp_path / "old.pt"
+    mpath = save_checkpoint(module, spec, path)
+    manifest = json.loads(mpath.read_text())
+    for key in ("min_quality", "crop"):
+        del manifest["spec"][key]
+    mpath.write_text(json.dumps(manifest))
+    _, loaded = load_checkpoint(path)
+    assert loaded.min_quality is None and loaded.crop is None and loaded == spec
+
+
+def test_network_policy_takes_min_quality_and_crop_from_the_spec(tmp_path):
+    from grasp_sim.policies.network import NetworkPolicy
+
+    module, spec = get_network("ggcnn2", min_quality=0.07, crop="objects")
+    path = tmp_path / "g.pt"
+    save_checkpoint(module, spec, path)
+    p = NetworkPolicy.from_name(str(path))
+    assert (p.min_quality, p.crop_policy) == (0.07, "objects")
+    d = p.describe()
+    assert (d["min_quality"], d["min_quality_source"], d["crop"], d["crop_source"]) == (0.07, "spec", "objects", "spec")
+    # explicit arguments win over the spec
+    p = NetworkPolicy.from_name(str(path), crop="workspace", min_quality=0.3)
+    d = p.describe()
+    assert (d["min_quality"], d["min_quality_source"], d["crop"], d["crop_source"]) == (
+        0.3, "argument", "workspace", "argument"
+    )  # fmt: skip
+    # a spec without them: the policy's defaults
+    bare_module, bare = get_network("ggcnn2")
+    d = NetworkPolicy(bare_module, bare).describe()
+    assert (d["min_quality"], d["min_quality_source"], d["crop"], d["crop_source"]) == (
+        NetworkPolicy.min_quality, "default", "workspace", "default"
+    )  # fmt: skip
+    assert NetworkPolicy.min_quality == 0.02
+
+
+def test_the_shipped_default_model_declares_its_min_quality():
+    from pathlib import Path
+
+    from grasp_sim.cli import DEFAULT_MODEL
+
+    root = Path(__file__).resolve().parents[1]
+    manifest = read_manifest(root / DEFAULT_MODEL)
+    assert manifest["spec"]["min_quality"] == 0.02  # chosen on the development seed (README)

@@ -21,6 +21,7 @@ displayed, i.e. the direction ``(cos θ, −sin θ)`` in ``(u, v)`` pixel coordi
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -45,6 +46,11 @@ MODALITY_CHANNELS: dict[str, tuple[str, ...]] = {
 #: How invalid depth pixels (0, NaN, ±inf) are replaced before normalisation.
 DEPTH_FILLS = ("inpaint", "mean")
 
+#: The crop policies of :class:`~grasp_sim.policies.network.NetworkPolicy` a spec may name (defined here so that a
+#: spec is validated without importing the policies: networks do not depend on policies).
+#: ``workspace``: one square crop centred on the workspace; ``objects``: crops centred on the largest depth blobs.
+CROP_POLICIES = ("workspace", "objects")
+
 
 class InputSizeError(GraspSimError, ValueError):
     """An input whose height or width the network cannot map back to a map of the same size."""
@@ -57,6 +63,11 @@ def _freeze(value: Any) -> Any:
     if isinstance(value, list | tuple):
         return tuple(_freeze(v) for v in value)
     return value
+
+
+def _is_number(x: Any) -> bool:
+    """A real number (Python or numpy; not a bool), possibly NaN (callers compare it)."""
+    return isinstance(x, numbers.Real) and not isinstance(x, bool | np.bool_)
 
 
 def _thaw(value: Any) -> Any:
@@ -81,12 +92,18 @@ class NetworkSpec:
         training divides by ``input_size / 2`` (112 for a 224² crop) while its inference multiplies by 150,
         which makes widths 1.34× too wide; here the one number is declared once and stored with the weights.
     mm_per_pixel: millimetres on the table per input pixel in the training data, when known (policies crop at
-        this scale so objects look the size the network learned).
+        this scale so objects look the size the network learned; None: the policy crops the whole workspace,
+        whatever scale that gives).
     sigma_quality, sigma_angle, sigma_width: Gaussian smoothing (pixels) applied by :func:`postprocess` to the
         quality map, to the cos 2θ and sin 2θ maps (never to the angle), and to the width map; 0 disables one.
     depth_fill: how invalid (zero / non-finite) depth pixels are filled before normalisation: ``"inpaint"``
         (OpenCV Navier–Stokes inpainting, as GG-CNN and GR-ConvNet prepare Cornell depth) or ``"mean"`` (the
         mean of the valid pixels, which normalises to 0).
+    min_quality: the quality at or below which the network's best peak means "nothing graspable" (the attempt is
+        ``no_grasp``), in [0, 1); chosen per network, so stored with its weights. None: the policy's default
+        (:attr:`NetworkPolicy.min_quality <grasp_sim.policies.network.NetworkPolicy.min_quality>`, 0.02).
+    crop: the crop policy the network is run with, one of :data:`CROP_POLICIES`. None: the policy's default
+        (``"workspace"``). Explicit policy arguments override both.
     """
 
     name: str
@@ -99,6 +116,8 @@ class NetworkSpec:
     sigma_angle: float = 2.0
     sigma_width: float = 1.0
     depth_fill: str = "inpaint"
+    min_quality: float | None = None
+    crop: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "arch_kwargs", _freeze(dict(self.arch_kwargs)))
@@ -121,6 +140,25 @@ class NetworkSpec:
         for s in ("sigma_quality", "sigma_angle", "sigma_width"):
             if getattr(self, s) < 0:
                 raise ValueError(f"NetworkSpec {self.name!r}: {s} must be >= 0")
+        if self.mm_per_pixel is not None:
+            if not _is_number(self.mm_per_pixel) or not (0 < self.mm_per_pixel < math.inf):
+                raise ValueError(
+                    f"NetworkSpec {self.name!r}: mm_per_pixel must be a positive number of millimetres per input "
+                    f"pixel or None (unknown), got {self.mm_per_pixel!r}"
+                )
+            object.__setattr__(self, "mm_per_pixel", float(self.mm_per_pixel))
+        if self.min_quality is not None:
+            if not _is_number(self.min_quality) or not (0.0 <= self.min_quality < 1.0):
+                raise ValueError(
+                    f"NetworkSpec {self.name!r}: min_quality must be a number in [0, 1) or None (the policy's "
+                    f"default), got {self.min_quality!r}"
+                )
+            object.__setattr__(self, "min_quality", float(self.min_quality))
+        if self.crop is not None and self.crop not in CROP_POLICIES:
+            raise ValueError(
+                f"NetworkSpec {self.name!r}: crop {self.crop!r} is not one of {list(CROP_POLICIES)} "
+                "(or None: the policy's default)"
+            )
 
     @property
     def kwargs(self) -> dict[str, Any]:
@@ -154,10 +192,14 @@ class NetworkSpec:
             "sigma_angle": self.sigma_angle,
             "sigma_width": self.sigma_width,
             "depth_fill": self.depth_fill,
+            "min_quality": self.min_quality,
+            "crop": self.crop,
         }
 
     @staticmethod
     def from_dict(d: Mapping[str, Any]) -> NetworkSpec:
+        """Inverse of :meth:`to_dict`. Fields a manifest lacks take their defaults (manifests written before
+        ``min_quality`` and ``crop`` existed load with None: the policy's defaults); unknown fields are refused."""
         known = {f for f in NetworkSpec.__dataclass_fields__}
         unknown = set(d) - known - {"channels"}
         if unknown:

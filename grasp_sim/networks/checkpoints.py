@@ -22,6 +22,7 @@ import hashlib
 import json
 import pickle
 import types
+import warnings
 from collections import OrderedDict
 from collections.abc import Mapping
 from pathlib import Path
@@ -312,6 +313,16 @@ def load_grconvnet_official(
     """
     source = str(getattr(path, "name", path))
     obj = restricted_torch_load(path, map_location=map_location)
+    module, spec = _grconvnet_from_object(
+        obj, source, modality=modality, input_size=input_size, width_scale=width_scale
+    )
+    return module.to(map_location).eval(), spec
+
+
+def _grconvnet_from_object(
+    obj: Any, source: str, *, modality: str | None, input_size: int, width_scale: float | None
+) -> tuple[GenerativeResnet, NetworkSpec]:
+    """:func:`load_grconvnet_official` on an object already read through the restricted unpickler."""
     state, extra = _unwrap_state_dict(obj, source)
     for key in ("conv1.weight", "pos_output.weight"):
         if key not in state:
@@ -340,4 +351,170 @@ def load_grconvnet_official(
         )
     module = GenerativeResnet(input_channels=input_channels, **kwargs)
     load_state_dict_checked(module, state, source)
-    return module.to(map_location).eval(), spec
+    return module.eval(), spec
+
+
+# ------------------------------------------------------------------------------------------ conversion
+#: Architectures :func:`convert_checkpoint` reads whole pickled modules of (their legacy classes are mapped by
+#: :class:`RestrictedUnpickler`); every other registered architecture converts from a state_dict file only.
+WHOLE_MODULE_ARCHS = (GRCONVNET_SPEC.name,)
+
+#: Spec fields :func:`convert_checkpoint` takes as keyword arguments (the architecture fixes the rest).
+CONVERT_OVERRIDES = tuple(f for f in NetworkSpec.__dataclass_fields__ if f not in ("name", "arch_kwargs"))
+
+
+class ScaleNotDeclaredWarning(UserWarning):
+    """A converted checkpoint declares no training scale (``mm_per_pixel``): the policy will crop the workspace."""
+
+
+def missing_scale_message(spec: NetworkSpec, workspace_scale: tuple[int, float, float, str] | None = None) -> str:
+    """What a checkpoint without ``mm_per_pixel`` means for the policy, and what is published about the scale of
+    the datasets official checkpoints are trained on.
+
+    workspace_scale: ``(crop px, mm per image pixel, mm per input pixel, what camera and workspace)`` of the
+    policy's workspace crop, when the caller can compute it (the command line does, for the benchmark's default
+    camera; this module does not import the simulator).
+    """
+    s = spec.input_size
+    if workspace_scale is not None:
+        crop_px, image_mm, input_mm, where = workspace_scale
+        scale = (
+            f"with {where} that is a {crop_px}-px crop of {image_mm:.3g} mm per image pixel, resized to {s} px: "
+            f"{input_mm:.3g} mm per input pixel"
+        )
+    else:
+        scale = "that scale depends on the camera and the workspace (about 2 mm per input pixel at a 224-px input "
+        scale += "with the benchmark's default camera and UR5 workspace)"
+    return (
+        f"no --mm-per-pixel given: the checkpoint declares no training scale (spec mm_per_pixel = null), so "
+        f"NetworkPolicy will size its crop to the whole workspace and resize it to the network's {s}-px input, "
+        f"whatever scale that gives; {scale}. A network that learned another scale sees every object the wrong size. "
+        "Declare the scale of the training images as the network saw them with --mm-per-pixel M (millimetres on "
+        "the table per network input pixel) and convert again. "
+        "What is published: Cornell (885 RGB-D images of 640x480 from a Kinect-type camera): the dataset's "
+        "description gives neither the camera's distance to the table nor its intrinsics, so no mm/px follows "
+        "from it (not published); GR-ConvNet's Cornell loader feeds a crop of input-size pixels at native "
+        "resolution, so its input scale is the image scale (its training zoom, uniform in [0.5, 1], magnifies by up "
+        "to 2x). Jacquard (1024x1024 simulated renderings): no mm per pixel is published; GR-ConvNet's Jacquard "
+        f"loader resizes the whole image to the input ({1024 / s:.3g} image pixels per input pixel at {s} px). "
+        "So measure it: mm per input pixel = (distance between two points on the table, mm) / (their distance in "
+        "input pixels), or for a straight-down camera 1000 x camera height (m) / fx (px) x (crop px / input px)."
+    )
+
+
+def _source_name(src: Any) -> str:
+    return str(getattr(src, "name", src))
+
+
+def _read_source(src: str | Path, map_location: str | torch.device = "cpu") -> Any:
+    """The object in ``src`` through the restricted unpickler; refusals (:class:`GlobalNotAllowed`) pass through,
+    anything unreadable is a :class:`CheckpointError` naming the file."""
+    path = Path(src)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: checkpoint not found")
+    try:
+        return restricted_torch_load(path, map_location=map_location)
+    except GlobalNotAllowed:
+        raise
+    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError, TypeError, AttributeError) as e:
+        raise CheckpointError(f"{path}: not a readable torch checkpoint ({type(e).__name__}: {e})") from e
+
+
+def _registered_archs() -> list[str]:
+    from grasp_sim.networks.registry import list_networks, network_entry
+
+    out = []
+    for name in list_networks():
+        try:
+            network_entry(name)
+        except ConfigurationError:  # an entry-point plug-in: not built in, not converted here
+            continue
+        out.append(name)
+    return out
+
+
+def convert_checkpoint(src: str | Path, out: str | Path, arch: str, **spec_overrides: Any) -> Path:
+    """Convert a foreign checkpoint into our format: a state_dict at ``out`` plus its manifest ``NAME.json``.
+
+    src: a whole pickled module (``torch.save(net)``; GR-ConvNet's legacy classes only) or a state_dict file
+        (bare, ``module.``-prefixed, or under ``state_dict`` / ``model_state_dict`` / ``model`` / ``net``), read
+        through :class:`RestrictedUnpickler`: a foreign global raises :class:`GlobalNotAllowed` before anything is
+        imported, and nothing is written.
+    out: the weights path, ``.pt`` or ``.pth`` (the manifest goes beside it); not the source itself.
+    arch: ``grconvnet3`` (channel size, output channels and dropout read from the weights, modality from the
+        input channels; see :func:`load_grconvnet_official`), or any other registered architecture for a
+        state_dict whose keys and shapes fit its default arguments (:func:`load_state_dict_checked` names every
+        missing, unexpected or mis-shaped key).
+    spec_overrides: :class:`NetworkSpec` fields (:data:`CONVERT_OVERRIDES`): ``mm_per_pixel``, ``crop``,
+        ``min_quality``, ``width_scale``, ``modality``, ``input_size``, ``sigma_*``, ``depth_fill``. For
+        grconvnet3 ``input_size`` defaults to 224 and ``width_scale`` to ``input_size / 2``.
+    Returns the weights path. Without ``mm_per_pixel`` a :class:`ScaleNotDeclaredWarning` says what the policy
+    will do instead (:func:`missing_scale_message`).
+    """
+    from dataclasses import replace
+
+    bad = sorted(set(spec_overrides) - set(CONVERT_OVERRIDES))
+    if bad:
+        raise CheckpointError(f"convert_checkpoint: unknown spec fields {bad}; valid: {', '.join(CONVERT_OVERRIDES)}")
+    src_path, out_path = Path(src), Path(out)
+    if out_path.suffix not in (".pt", ".pth"):
+        raise CheckpointError(
+            f"{out_path}: the converted weights path must end in .pt or .pth (the manifest NAME.json is written "
+            "beside it)"
+        )
+    if out_path.resolve() == src_path.resolve() or manifest_path(out_path).resolve() == src_path.resolve():
+        raise CheckpointError(f"{out_path}: the output would overwrite the source checkpoint {src_path}")
+    supported = _registered_archs()
+    if arch not in supported:
+        raise CheckpointError(
+            f"--arch {arch!r} cannot be converted: supported are {', '.join(WHOLE_MODULE_ARCHS)} (state_dict or "
+            f"whole pickled module) and, from a state_dict whose keys fit, the registered architectures "
+            f"{', '.join(supported)}"
+        )
+    overrides = {k: v for k, v in spec_overrides.items() if v is not None}
+    obj = _read_source(src_path)
+    source = f"{_source_name(src_path)} (as --arch {arch})"
+    try:
+        if arch == GRCONVNET_SPEC.name:
+            module, spec = _grconvnet_from_object(
+                obj,
+                source,
+                modality=overrides.pop("modality", None),
+                input_size=overrides.pop("input_size", 224),
+                width_scale=overrides.pop("width_scale", None),
+            )
+            spec = replace(spec, **overrides)
+        else:
+            from grasp_sim.networks.registry import default_spec
+
+            if isinstance(obj, nn.Module):  # a GR-ConvNet module pickle: the only classes the unpickler admits
+                raise CheckpointError(
+                    f"{source}: a whole pickled GR-ConvNet module; --arch {arch} converts from a state_dict only "
+                    f"(whole pickled modules: --arch {' / '.join(WHOLE_MODULE_ARCHS)})"
+                )
+            state, _ = _unwrap_state_dict(obj, source)
+            spec = replace(default_spec(arch), **overrides)
+            module = build_network(spec)
+            load_state_dict_checked(module, state, source)
+            module.eval()
+    except (TypeError, ValueError) as e:
+        if isinstance(e, CheckpointError):
+            raise
+        raise CheckpointError(f"{source}: {e}") from e
+    digest = sha256_file(src_path)
+    save_checkpoint(
+        module,
+        spec,
+        out_path,
+        training_data={
+            "dataset": None,
+            "source_file": src_path.name,
+            "source_sha256": digest,
+            "converted_by": "python -m grasp_sim convert-checkpoint",
+        },
+        notes=f"converted from {src_path.name} (sha256 {digest}); the training data is not recorded in the source"
+        + ("" if spec.mm_per_pixel is not None else "; training scale not declared (mm_per_pixel null)"),
+    )
+    if spec.mm_per_pixel is None:
+        warnings.warn(missing_scale_message(spec), ScaleNotDeclaredWarning, stacklevel=2)
+    return out_path

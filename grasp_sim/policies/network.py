@@ -23,10 +23,10 @@ import cv2
 import numpy as np
 
 from grasp_sim import geometry as geo
+from grasp_sim.grasping.depth import height_map, workspace_mask
 from grasp_sim.grasping.types import CropTransform, GraspMaps
 from grasp_sim.networks.base import CROP_POLICIES as NETWORK_CROP_POLICIES
 from grasp_sim.policies.base import Observation, Policy
-from grasp_sim.policies.heuristic import height_map, workspace_mask
 
 #: The crop policy names, defined in :mod:`grasp_sim.networks.base` (a spec is validated against them there).
 CROP_POLICIES = NETWORK_CROP_POLICIES
