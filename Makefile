@@ -24,7 +24,7 @@ setup:
 	.venv/bin/pip install --upgrade pip
 	# torch is pinned to the CPU build that installs here; an unpinned torch pulls a multi-GB CUDA build.
 	.venv/bin/pip install torch==2.13.0
-	.venv/bin/pip install -e '.[test,dev,ray]'
+	.venv/bin/pip install -e '.[test,dev,ray,gym]'
 
 test:
 	$(PY) -m pytest -q
@@ -83,3 +83,4 @@ speed:
 
 lint:
 	$(PY) -m ruff check grasp_sim tests benchmarks
+	$(PY) -m mypy grasp_sim

@@ -8,6 +8,20 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("grasp_sim")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        return "0+unknown"
+
+
+# Before the submodule imports below: grasp_sim.bench.runner reads it (as the VERSION of its records) while this
+# package is still being imported.
+__version__: str = _version()
+
 from grasp_sim.bench.baseline import compare_to_baseline, format_comparison  # noqa: E402
 from grasp_sim.bench.outcomes import FAILURE_REASONS, Outcome  # noqa: E402
 from grasp_sim.bench.protocols import Protocol, list_protocols, load_protocol  # noqa: E402
@@ -36,8 +50,6 @@ from grasp_sim.world.robots import get_arm  # noqa: E402
 from grasp_sim.world.scene import SceneConfig, build_scene  # noqa: E402
 from grasp_sim.world.scenes import plan_scene  # noqa: E402
 from grasp_sim.world.world import Placement, World  # noqa: E402
-
-__version__ = "0.1.0"
 
 __all__ = [
     "FAILURE_REASONS",

@@ -9,9 +9,7 @@ import os
 import sys
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-from grasp_sim.errors import ConfigurationError  # noqa: E402
+from grasp_sim.errors import ConfigurationError  # MUJOCO_GL: set by grasp_sim/__init__.py, imported first
 
 
 def _int_at_least(minimum: int):
@@ -36,6 +34,30 @@ _positive_int = _int_at_least(1)
 _nonneg_int = _int_at_least(0)
 
 
+def _safe_name(text: str, limit: int = 120) -> str:
+    """``text`` as one folder name: every character but letters, digits and ``._+-`` becomes ``_`` (as the
+    Makefile's run tags), e.g. ``network:/abs/x.pt`` -> ``network__abs_x.pt``; a long one is cut, with a hash."""
+    import hashlib
+    import re
+
+    name = re.sub(r"[^A-Za-z0-9._+-]", "_", text)
+    if len(name) > limit:
+        name = name[: limit - 9] + "-" + hashlib.sha1(text.encode()).hexdigest()[:8]
+    return name
+
+
+def _warn_if_oversubscribed(workers: int | None, backend: str | None = None) -> None:
+    """Warn (not refuse) when ``--workers`` asks for more local processes than this machine has CPUs."""
+    cpus = os.cpu_count()
+    if workers is None or cpus is None or backend == "ray" or workers <= cpus:
+        return  # ray: the workers run on the cluster's CPUs
+    print(
+        f"warning: --workers {workers} is more than the {cpus} CPUs here; the workers will share them "
+        "(slower per round, no faster overall)",
+        file=sys.stderr,
+    )
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from grasp_sim.bench.protocols import load_protocol
     from grasp_sim.bench.runner import run_protocol
@@ -50,7 +72,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from grasp_sim.errors import UnknownNameError
 
         raise UnknownNameError("policy", args.policy, [*POLICIES, "network:<name>", "<module>:<factory>"])
-    out = Path(args.out or f"results/{protocol.name}-{args.policy.replace(':', '_')}")
+    out = Path(args.out or f"results/{protocol.name}-{_safe_name(args.policy)}")
+    _warn_if_oversubscribed(args.workers, args.backend)
     if args.policy == "heuristic":
         print(f"policy: heuristic (the classical depth-only baseline; make bench runs {DEFAULT_MODEL} refined)")
     from grasp_sim.bench.runner import default_refine
@@ -136,6 +159,7 @@ def cmd_ci(args: argparse.Namespace) -> int:
     from grasp_sim.bench.runner import run_protocol
     from grasp_sim.policies import POLICIES
 
+    _warn_if_oversubscribed(args.workers)
     baseline_path = Path(args.baseline)
     entries: list[tuple[bl.SuiteEntry, object]] = []
     for spec in args.suite:
@@ -241,6 +265,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from grasp_sim.bench.sweep import load_sweep, run_sweep
 
     sweep = load_sweep(args.file)
+    _warn_if_oversubscribed(args.workers or sweep.workers, args.backend or sweep.backend)
     out = Path(args.out or f"results/sweeps/{sweep.name}")
     print(f"sweep {sweep.name}: {len(sweep.cells)} cells into {out}")
     text = run_sweep(
@@ -329,6 +354,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         scenes=args.scenes, seed=args.seed, arm=args.arm, gripper=args.gripper, camera=args.camera,
         mix=args.mix, verify=args.verify,
     )
+    _warn_if_oversubscribed(args.workers)
     s = generate_dataset(cfg, args.out, workers=args.workers, resume=args.resume, progress=not args.quiet)
     run = s["this_run"]
     prec = s["label_precision"]
@@ -541,9 +567,18 @@ def cmd_scene_check(args: argparse.Namespace) -> int:
 
 
 def cmd_networks(args: argparse.Namespace) -> int:
+    from grasp_sim.errors import UnknownNameError
     from grasp_sim.networks.efficiency import efficiency_rows, format_efficiency_table
+    from grasp_sim.networks.registry import list_networks
 
-    print(format_efficiency_table(efficiency_rows()))
+    names = getattr(args, "name", None)
+    if names:
+        valid = list_networks()
+        for n in names:
+            if n not in valid and ":" not in n:  # "package.module:factory" names a plug-in
+                raise UnknownNameError("network", n, valid)
+        names = list(dict.fromkeys(names))
+    print(format_efficiency_table(efficiency_rows(names or None)))
     return 0
 
 
@@ -794,9 +829,15 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--out", default=None, help="folder for the PNGs (default ./scene_check_<file stem>)")
     sc.set_defaults(fn=cmd_scene_check)
 
-    sub.add_parser("networks", help="parameter / FLOP / latency table of the reference networks").set_defaults(
-        fn=cmd_networks
+    nw = sub.add_parser("networks", help="parameter / FLOP / latency table of the reference networks")
+    nw.add_argument(
+        "--name",
+        action="append",
+        default=None,
+        metavar="NETWORK",
+        help="only this network (and its variants); repeat for several (default: every network, takes minutes)",
     )
+    nw.set_defaults(fn=cmd_networks)
     sub.add_parser("catalog", help="the object catalog").set_defaults(fn=cmd_catalog)
     sub.add_parser("protocols", help="list benchmark protocols").set_defaults(fn=cmd_protocols)
     return ap

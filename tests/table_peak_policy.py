@@ -5,7 +5,7 @@ object as the workspace allows, with a tiny jaw width. Nothing there can be gras
 returns no grasp (``no_grasp``) and one that is fooled by depth-noise specks closes the jaws on nothing
 (``empty_grasp``).
 
-1. Height above the table from the depth image (:func:`grasp_sim.policies.heuristic.height_map`).
+1. Height above the table from the depth image (:func:`grasp_sim.grasping.depth.height_map`).
 2. "Not bare table": the height, median-filtered (5x5, which takes the depth noise's specks out), above
    ``object_height``, or invalid depth in more than specks (object outlines lose depth), dilated a little;
    pixels outside the workspace are never chosen.
@@ -25,9 +25,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from grasp_sim.grasping.depth import height_map, workspace_mask
 from grasp_sim.grasping.types import CropTransform, GraspMaps
 from grasp_sim.policies.base import Observation, Policy
-from grasp_sim.policies.heuristic import height_map, workspace_mask
 
 
 class TablePeakPolicy(Policy):

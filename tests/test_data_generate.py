@@ -13,7 +13,7 @@ import pytest
 from grasp_sim.data.formats import GeneratedSource, read_split
 from grasp_sim.data.generate import GenerateConfig, generate_dataset
 from grasp_sim.data.labeller import label_object, object_mesh_world, ray_extents
-from grasp_sim.policies.heuristic import height_map
+from grasp_sim.grasping.depth import height_map
 from grasp_sim.world.grippers import get_gripper
 from grasp_sim.world.scene import SceneConfig
 from grasp_sim.world.scenes import plan_scene

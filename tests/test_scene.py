@@ -69,7 +69,7 @@ def test_park_pose_is_over_the_bin_and_out_of_view(arm):
     assert tcp[2] > b.wall_height + 0.1
     rgbd = world.capture()
     # Nothing of the robot inside the workspace as the camera sees it: the depth-only foreground there is empty.
-    from grasp_sim.policies.heuristic import height_map, workspace_mask
+    from grasp_sim.grasping.depth import height_map, workspace_mask
 
     ws = world.sm.layout.workspace
     mask = workspace_mask(rgbd.depth, rgbd.K, rgbd.T_world_cam, (*ws.x, *ws.y))

@@ -26,12 +26,14 @@ from typing import Any
 
 import numpy as np
 
+from grasp_sim import __version__
 from grasp_sim.bench.outcomes import Outcome
 from grasp_sim.bench.protocols import Protocol
 from grasp_sim.bench.results import AttemptRecord, ResultsWriter, scan_results
+from grasp_sim.bench.video import VideoWriter
 
 log = logging.getLogger("grasp_sim.bench")
-VERSION = "0.1.0"
+VERSION = __version__  # the installed distribution's version (see grasp_sim/__init__.py)
 #: Where rounds run: ``process`` (local spawn pool, the default) or ``ray`` (see :mod:`grasp_sim.bench.ray_backend`).
 BACKENDS = ("process", "ray")
 #: Default per-attempt limit on the policy's prediction and planning, in seconds.
@@ -248,7 +250,7 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
         "appearance": pr.appearance.to_dict(),
     }
     max_attempts = 1 if pr.scene == "single" else pr.max_attempts
-    video = _VideoWriter(world, task.video_path) if task.video_path else None
+    video = VideoWriter(world, task.video_path) if task.video_path else None
     executor.frame_callback = video.frame if video else None
     records: list[dict[str, Any]] = []
     removed = fails_in_row = 0
@@ -375,34 +377,6 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
     return records
 
 
-class _VideoWriter:
-    """MP4 frames from the scene's side camera, one every ``Executor.frame_every`` steps (25 fps of sim time)."""
-
-    def __init__(self, world, path: str, width: int = 640, height: int = 480):
-        import cv2
-        import mujoco
-
-        from grasp_sim.world.scene import VIDEO_CAMERA_NAME
-
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        fps = 1.0 / (20 * world.model.opt.timestep)
-        self._cv2 = cv2
-        self._world = world
-        self._cam = VIDEO_CAMERA_NAME
-        self._renderer = mujoco.Renderer(world.model, height=height, width=width)
-        self._out = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
-        if not self._out.isOpened():
-            raise OSError(f"cannot write video {path}")
-
-    def frame(self) -> None:
-        self._renderer.update_scene(self._world.data, camera=self._cam)
-        self._out.write(self._cv2.cvtColor(self._renderer.render(), self._cv2.COLOR_RGB2BGR))
-
-    def close(self) -> None:
-        self._out.release()
-        self._renderer.close()
-
-
 def _first_failure_here(task: RoundTask, reason: str) -> bool:
     """Whether this worker has not yet drawn (nor found on disk) a figure of a ``reason`` failure; the driver keeps
     the earliest such figure per reason (:func:`prune_failure_figures`)."""
@@ -464,7 +438,8 @@ def _exit_with_parent(parent: int, period: float = 1.0) -> None:
 
 
 def _worker_init() -> None:
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    # No MUJOCO_GL here: a spawned worker inherits the driver's environment, where grasp_sim/__init__.py set it,
+    # and by the time an initializer runs the child has imported grasp_sim (and mujoco) to unpickle it anyway.
     import multiprocessing
 
     if multiprocessing.parent_process() is not None:

@@ -165,9 +165,9 @@ def generate_sample(args: tuple[GenerateConfig, int, str]) -> dict[str, Any]:
     from grasp_sim.data.formats import write_jacquard_sample
     from grasp_sim.data.labeller import label_object, object_mesh_world
     from grasp_sim.errors import WorkspaceError
+    from grasp_sim.grasping.depth import height_map
     from grasp_sim.grasping.selection import world_grasp_to_image
     from grasp_sim.grasping.types import WorldGrasp
-    from grasp_sim.policies.heuristic import height_map
     from grasp_sim.world.scenes import plan_scene
     from grasp_sim.world.world import Placement
 
@@ -265,10 +265,6 @@ def generate_sample(args: tuple[GenerateConfig, int, str]) -> dict[str, Any]:
     }
 
 
-def _init_worker() -> None:
-    os.environ.setdefault("MUJOCO_GL", "egl")
-
-
 # ------------------------------------------------------------------------------------------------ driver
 def generate_dataset(
     cfg: GenerateConfig, out: str | Path, *, workers: int = 1, resume: bool = False, progress: bool = True
@@ -300,14 +296,14 @@ def generate_dataset(
     t0 = time.perf_counter()
     args = [(cfg, i, str(out)) for i in todo]
     if workers == 1:
-        _init_worker()
         results = []
         for a in args:
             results.append(generate_sample(a))
             if bar:
                 bar.update(1)
     else:
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init_worker) as ex:
+        # spawned workers inherit MUJOCO_GL (set by grasp_sim/__init__.py) with the rest of the environment
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as ex:
             results = []
             for r in ex.map(generate_sample, args, chunksize=1):
                 results.append(r)

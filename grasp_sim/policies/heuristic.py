@@ -20,19 +20,10 @@ import cv2
 import numpy as np
 
 from grasp_sim import geometry as geo
+from grasp_sim.grasping.depth import height_map, workspace_mask
 from grasp_sim.grasping.refine import run_around
 from grasp_sim.grasping.types import CropTransform, GraspMaps
 from grasp_sim.policies.base import Observation, Policy, register_policy
-
-
-def height_map(depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, table_z: float = 0.0) -> np.ndarray:
-    """Height (m) above the table per pixel; NaN where the depth is invalid."""
-    pts = geo.transform_points(T_world_cam, geo.depth_to_points(depth, K).reshape(-1, 3)).reshape(
-        *depth.shape, 3
-    )
-    h = pts[..., 2] - table_z
-    h[depth <= 0] = np.nan
-    return h
 
 
 def _run(
@@ -60,26 +51,6 @@ def _run(
         lo, hi = int(idx[0]), int(idx[-1])
     shift = 0.5 * (t[lo] + t[hi])  # re-centred on the run, so both jaws meet the object together
     return cu + shift * direction[0], cv + shift * direction[1], float(hi - lo + 1)
-
-
-def workspace_mask(
-    depth: np.ndarray,
-    K: np.ndarray,
-    T_world_cam: np.ndarray,
-    ws: tuple[float, float, float, float],
-    table_z: float = 0.0,
-    margin: float = 0.03,
-) -> np.ndarray:
-    """Pixels whose ray meets the table plane inside the workspace (+ ``margin``), as a boolean image."""
-    H, W = depth.shape
-    vv, uu = np.mgrid[0:H, 0:W]
-    dirs = geo.deproject(uu, vv, np.ones_like(uu, float), K) @ np.asarray(T_world_cam)[:3, :3].T
-    o = np.asarray(T_world_cam)[:3, 3]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (table_z - o[2]) / dirs[..., 2]
-    x, y = o[0] + t * dirs[..., 0], o[1] + t * dirs[..., 1]
-    x0, x1, y0, y1 = ws
-    return (t > 0) & (x >= x0 - margin) & (x <= x1 + margin) & (y >= y0 - margin) & (y <= y1 + margin)
 
 
 class HeuristicPolicy(Policy):
@@ -130,8 +101,8 @@ class HeuristicPolicy(Policy):
             vs, us = np.nonzero(top)
             cu, cv_ = float(us.mean()), float(vs.mean())
             # The stroke in pixels at the depth of this object's top (a tall object looks bigger).
-            d_top = depth[vs, us]
-            d_top = float(np.median(d_top[d_top > 0])) if np.any(d_top > 0) else float(np.median(depth[depth > 0]))
+            top_depths = depth[vs, us]
+            d_top = float(np.median(top_depths[top_depths > 0] if np.any(top_depths > 0) else depth[depth > 0]))
             max_w_px = max_w_m * K[0, 0] / d_top
             cov = np.cov(np.stack([us - cu, vs - cv_]))
             evals, evecs = np.linalg.eigh(cov)

@@ -66,8 +66,8 @@ def plan_from_output(
         best = float(np.nanmax(maps.quality)) if maps.quality.size else float("nan")
         raise NoGraspError(f"no pixel of the quality map is above {min_quality:g} (best {best:.3g})")
     if refine:
+        from grasp_sim.grasping.depth import height_map
         from grasp_sim.grasping.refine import pixels_per_metre, refine_grasp
-        from grasp_sim.policies.heuristic import height_map
 
         r = obs.rgbd
         h = height_map(r.depth, r.K, r.T_world_cam, obs.table_z)

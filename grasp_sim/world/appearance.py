@@ -44,19 +44,16 @@ from __future__ import annotations
 import colorsys
 import functools
 import math
-import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import cv2
+import mujoco  # MUJOCO_GL (headless rendering) is set by grasp_sim/__init__.py, which runs first
 import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # read when mujoco is first imported; renderers need it headless
-import mujoco  # noqa: E402
-
-from grasp_sim.errors import UnknownNameError, lookup  # noqa: E402
+from grasp_sim.errors import UnknownNameError, lookup
 
 __all__ = [
     "Appearance",

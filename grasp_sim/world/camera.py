@@ -11,7 +11,8 @@ points right in the image and world +y points *up* (towards row 0). A positive `
 is world ``(cos yaw, sin yaw)`` and image up is world ``(-sin yaw, cos yaw)``. An image grasp angle
 (counter-clockwise as displayed) of ``theta`` is then the world yaw ``theta + yaw``.
 
-Rendering uses EGL by default (``MUJOCO_GL=egl`` unless already set, read when mujoco is imported); processes
+Rendering uses EGL by default (``MUJOCO_GL=egl`` unless already set, by ``grasp_sim/__init__.py``: MuJoCo
+reads it when first imported, and worker processes inherit the environment); processes
 that render must be started with the ``spawn`` method, since forking after an EGL context exists hangs.
 """
 
@@ -21,13 +22,11 @@ import math
 import os
 from dataclasses import dataclass
 
+import mujoco  # MUJOCO_GL is set by grasp_sim/__init__.py, which runs before this module
 import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-import mujoco  # noqa: E402  (after MUJOCO_GL is set)
-
-from grasp_sim.errors import UnknownNameError, lookup  # noqa: E402
-from grasp_sim.geometry import (  # noqa: E402
+from grasp_sim.errors import UnknownNameError, lookup
+from grasp_sim.geometry import (
     T_world_cv_from_mjcam,
     intrinsics_from_fovy,
     look_at_R,
@@ -35,7 +34,7 @@ from grasp_sim.geometry import (  # noqa: E402
     mjcam_quat_from_cv_R,
     rot_z,
 )
-from grasp_sim.world.noise import NOISE_MODELS, DepthNoise, make_noise  # noqa: E402
+from grasp_sim.world.noise import NOISE_MODELS, DepthNoise, make_noise
 
 __all__ = [
     "CameraPreset",

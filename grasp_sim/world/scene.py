@@ -405,13 +405,24 @@ def check_placement(layout: ArmLayout, name: str, x: float, y: float) -> None:
         )
 
 
-def export_scene(sm: SceneModel, qpos: np.ndarray, out_dir: Path) -> Path:
-    """Write the composed scene as a standalone MJCF with its meshes, posed at ``qpos`` (keyframe ``scene``).
+def export_scene(sm: SceneModel, qpos: np.ndarray, out_dir: Path, ctrl: np.ndarray | None = None) -> Path:
+    """Write the composed scene as a standalone MJCF with its meshes, whose initial state is the scene at ``qpos``.
+
+    The model's ``qpos0`` is ``qpos`` (``mj_resetData``, and the viewer, start from the settled scene): free bodies
+    start at their poses in ``qpos``, hinge and slide joints get ``ref = qpos`` with their bodies re-posed so the
+    kinematics are unchanged. Objects that ``sm.model`` has parked (collisions off, gravity compensated) stay parked.
+    Position actuators are re-based so that ``ctrl = 0`` holds the exported pose: the controls of the file are
+    offsets from ``ctrl`` (default: the actuators' lengths at ``qpos``), and their ranges shift with them. The
+    same state is also keyframe ``scene`` (``ctrl`` 0).
 
     Open it with ``python -m mujoco.viewer --mjcf=<out_dir>/scene.xml``.
     """
     out_dir = Path(out_dir)
     (out_dir / "meshes").mkdir(parents=True, exist_ok=True)
+    qpos = np.asarray(qpos, float)
+    model = sm.model
+    if qpos.shape != (model.nq,):
+        raise ValueError(f"qpos of shape {qpos.shape}, the scene has nq = {model.nq}")
     spec = sm.spec.copy()
     for mesh in spec.meshes:
         src = Path(mesh.file)
@@ -423,10 +434,125 @@ def export_scene(sm: SceneModel, qpos: np.ndarray, out_dir: Path) -> Path:
     spec.meshdir = ""
     export_textures(spec, out_dir)  # in-memory procedural textures → PNG files the MJCF references
     spec.modelfiledir = str(out_dir.resolve())  # to_xml compiles: relative mesh paths resolve from here
+    _copy_parking(spec, sm)
+    _set_initial_qpos(spec, model, qpos)
+    _rebase_position_actuators(spec, model, qpos, ctrl)
     key = spec.add_key()
     key.name = "scene"
-    key.qpos = np.asarray(qpos, float).tolist()
-    key.ctrl = np.zeros(sm.model.nu).tolist()
+    key.qpos = qpos.tolist()
+    key.ctrl = np.zeros(model.nu).tolist()
+    check = spec.compile()
+    if not _same_qpos(check, check.qpos0, qpos):
+        raise RuntimeError("exported scene: qpos0 does not reproduce the scene's qpos")  # pragma: no cover
     path = out_dir / "scene.xml"
     path.write_text(spec.to_xml())
     return path
+
+
+def _copy_parking(spec: mujoco.MjSpec, sm: SceneModel) -> None:
+    """The live model's parking of the pool objects (``World`` switches collisions and gravity per object)."""
+    m = sm.model
+    for b in sm.object_bodies:
+        spec.body(m.body(b).name).gravcomp = float(m.body_gravcomp[b])
+        for g in np.flatnonzero(m.geom_bodyid == b):
+            geom = spec.geom(m.geom(g).name)
+            geom.contype = int(m.geom_contype[g])
+            geom.conaffinity = int(m.geom_conaffinity[g])
+
+
+def _same_qpos(m: mujoco.MjModel, a: np.ndarray, b: np.ndarray) -> bool:
+    """``a`` and ``b`` are the same configuration (free-joint quaternions compared up to sign)."""
+    for j in range(m.njnt):
+        adr, t = m.jnt_qposadr[j], mujoco.mjtJoint(int(m.jnt_type[j]))
+        if t == mujoco.mjtJoint.mjJNT_FREE:
+            qa, qb = a[adr + 3 : adr + 7], b[adr + 3 : adr + 7]
+            ok = np.allclose(a[adr : adr + 3], b[adr : adr + 3], atol=1e-9) and abs(abs(qa @ qb) - 1) < 1e-9
+        elif t == mujoco.mjtJoint.mjJNT_BALL:
+            ok = abs(abs(a[adr : adr + 4] @ b[adr : adr + 4]) - 1) < 1e-9
+        else:
+            ok = abs(a[adr] - b[adr]) < 1e-9
+        if not ok:
+            return False
+    return True
+
+
+def _set_initial_qpos(spec: mujoco.MjSpec, m: mujoco.MjModel, qpos: np.ndarray) -> None:
+    """Make ``qpos`` the spec's ``qpos0`` without changing its kinematics.
+
+    A free body's initial pose is its ``pos``/``quat``. A hinge or slide joint starts at ``ref``, and its body is at
+    its ``pos``/``quat`` frame when ``qpos == ref``: moving ``ref`` from ``r0`` to ``r`` moves the body frame by the
+    joint's own motion through ``r - r0`` (a rotation about the joint's anchor and axis, or a shift along it), so
+    every ``qpos`` still gives the same pose as before.
+    """
+    free, hinge, slide = mujoco.mjtJoint.mjJNT_FREE, mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE
+    for b in range(1, m.nbody):
+        joints = range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b])
+        if not joints:
+            continue
+        body = spec.body(m.body(b).name)
+        if body.alt.type != mujoco.mjtOrientation.mjORIENTATION_QUAT:
+            raise NotImplementedError(f"export: body {body.name!r} is oriented by {body.alt.type}, not quat")
+        if len(joints) > 1:
+            raise NotImplementedError(f"export: body {body.name!r} has {len(joints)} joints (one is supported)")
+        j = joints[0]
+        adr, t = m.jnt_qposadr[j], mujoco.mjtJoint(int(m.jnt_type[j]))
+        if t == free:
+            body.pos = qpos[adr : adr + 3].tolist()
+            q = qpos[adr + 3 : adr + 7]
+            body.quat = (q / np.linalg.norm(q)).tolist()
+            continue
+        if t not in (hinge, slide):
+            raise NotImplementedError(f"export: joint {m.joint(j).name!r} of type {t} (hinge, slide, free only)")
+        joint = spec.joint(m.joint(j).name)
+        delta = float(qpos[adr] - m.qpos0[adr])
+        pos, quat = np.asarray(body.pos, float), np.asarray(body.quat, float)
+        quat = quat / np.linalg.norm(quat)
+        axis = np.asarray(m.jnt_axis[j], float)  # compiled: unit length, in the body frame
+        if t == hinge:
+            anchor = np.asarray(m.jnt_pos[j], float)
+            turn = np.zeros(4)
+            mujoco.mju_axisAngle2Quat(turn, axis, delta)
+            turned = np.zeros(3)
+            mujoco.mju_rotVecQuat(turned, anchor, turn)
+            shift = np.zeros(3)
+            mujoco.mju_rotVecQuat(shift, anchor - turned, quat)
+            new_quat = np.zeros(4)
+            mujoco.mju_mulQuat(new_quat, quat, turn)
+            body.pos, body.quat = (pos + shift).tolist(), new_quat.tolist()
+        else:
+            shift = np.zeros(3)
+            mujoco.mju_rotVecQuat(shift, axis * delta, quat)
+            body.pos = (pos + shift).tolist()
+        joint.ref = float(qpos[adr])
+
+
+def _rebase_position_actuators(
+    spec: mujoco.MjSpec, m: mujoco.MjModel, qpos: np.ndarray, ctrl: np.ndarray | None
+) -> None:
+    """Position servos (``force = kp (ctrl - length) - kv velocity``) of the spec hold ``hold`` at ``ctrl = 0``.
+
+    MuJoCo starts every control at 0; without this the arm would swing to its zero pose from the exported one.
+    ``hold`` is ``ctrl`` (what the scene was commanding) or, by default, each actuator's length at ``qpos``.
+    """
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    mujoco.mj_fwdPosition(m, d)  # actuator lengths (transmissions) at qpos
+    hold = np.asarray(ctrl, float) if ctrl is not None else d.actuator_length.copy()
+    if hold.shape != (m.nu,):
+        raise ValueError(f"ctrl of shape {hold.shape}, the scene has nu = {m.nu}")
+    for a in range(m.nu):
+        kp = float(m.actuator_gainprm[a, 0])
+        servo = (
+            m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED
+            and m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_AFFINE
+            and kp != 0
+            and np.isclose(m.actuator_biasprm[a, 1], -kp)
+        )
+        if not servo:
+            continue
+        act = spec.actuator(m.actuator(a).name)
+        bias = np.asarray(act.biasprm, float)
+        bias[0] += kp * hold[a]
+        act.biasprm = bias.tolist()
+        if m.actuator_ctrllimited[a]:
+            act.ctrlrange = (np.asarray(m.actuator_ctrlrange[a], float) - hold[a]).tolist()
