@@ -1,9 +1,9 @@
 # grasp_sim — every target wraps a command a user could type.
 PY      ?= .venv/bin/python
 SCENE   ?= clutter
-# The default policy: the shipped FAGD-Net (models/fagdnet_long), with grasp refinement (REFINE=1, the default for
+# The default policy: the shipped FAGD-Net (grasp_sim/resources/models/fagdnet_long, by name), with grasp refinement (REFINE=1, the default for
 # network policies; REFINE=0 runs the raw network). POLICY=heuristic / oracle run the baselines (unrefined).
-POLICY  ?= network:models/fagdnet_long/fagdnet.pt
+POLICY  ?= network:fagdnet_long
 REFINE  ?= $(if $(findstring network:,$(POLICY)),1,0)
 WORKERS ?= 2
 SEED    ?= 0
@@ -11,13 +11,16 @@ TRIALS  ?=
 OUT     ?= results
 SWEEP   ?= baselines
 NETWORK ?= grconvnet3
+# where make train / train-all / train-default write: the shipped models (commit them after re-training)
+MODELS  ?= grasp_sim/resources/models
+BASELINE ?= grasp_sim/resources/baselines/ci.json
 DATA    ?= data/sim_v1
 SCENES  ?= 2000
 BUDGET  ?= 360
 NETWORKS ?= efficient_grasp fagdnet ggcnn2 grconvnet3 improved_gcnn lrcnn rsconvnet
 export MUJOCO_GL ?= egl
 
-.PHONY: setup test bench bench-ci baseline assets lint speed sweep soak dataset train train-all train-default acceptance table
+.PHONY: setup test bench bench-ci wheel-check baseline assets lint speed sweep soak dataset train train-all train-default acceptance table
 
 setup:
 	python3 -m venv .venv
@@ -35,24 +38,24 @@ bench:
 		--out $(OUT)/$(SCENE)-$(RUN_TAG) $(if $(TRIALS),--trials $(TRIALS),) $(if $(filter 1,$(REFINE)),--refine,--no-refine)
 
 sweep:
-	$(PY) -m grasp_sim sweep benchmarks/sweeps/$(SWEEP).toml --workers $(WORKERS) --out $(OUT)/sweeps/$(SWEEP) --resume
+	$(PY) -m grasp_sim sweep $(SWEEP) --workers $(WORKERS) --out $(OUT)/sweeps/$(SWEEP) --resume
 
 dataset:
 	$(PY) -m grasp_sim dataset --scenes $(SCENES) --out $(DATA) --workers $(WORKERS) --verify 0.03 --seed 1 --resume
 
 train:
-	$(PY) -m grasp_sim train --network $(NETWORK) --data $(DATA) --out models/$(NETWORK) --resume
+	$(PY) -m grasp_sim train --network $(NETWORK) --data $(DATA) --out $(MODELS)/$(NETWORK) --resume
 
 # Every reference network under one budget: BUDGET seconds of training each (2 threads), validation included.
 train-all:
 	for n in $(NETWORKS); do \
-		$(PY) -m grasp_sim train --network $$n --data $(DATA) --out models/$$n --epochs 100 \
+		$(PY) -m grasp_sim train --network $$n --data $(DATA) --out $(MODELS)/$$n --epochs 100 \
 			--time-budget $(BUDGET) --threads 2 --resume --quiet || exit 1; \
 	done
 
 # The default model of `make bench`: FAGD-Net, same data and settings as train-all, 5400 s (90 min) of training.
 train-default:
-	$(PY) -m grasp_sim train --network fagdnet --data $(DATA) --out models/fagdnet_long --epochs 200 \
+	$(PY) -m grasp_sim train --network fagdnet --data $(DATA) --out $(MODELS)/fagdnet_long --epochs 200 \
 		--time-budget 5400 --threads 2 --resume --quiet
 
 # The default model against the heuristic, refinement on and off, single (24 x 9) and clutter (40 rounds).
@@ -65,12 +68,16 @@ table:
 soak:
 	$(PY) benchmarks/soak.py --workers $(WORKERS) --out $(OUT)/soak
 
+# The wheel, installed (not editable) into a fresh venv, used from another folder (.ci/wheel_check).
+wheel-check:
+	bash .ci/wheel_check
+
 bench-ci:
-	$(PY) -m grasp_sim ci --baseline benchmarks/baselines/ci.json --workers $(WORKERS) --out $(OUT)/ci \
+	$(PY) -m grasp_sim ci --baseline $(BASELINE) --workers $(WORKERS) --out $(OUT)/ci \
 		--junit $(OUT)/ci/junit.xml
 
 baseline:
-	$(PY) -m grasp_sim ci --baseline benchmarks/baselines/ci.json --workers $(WORKERS) --out $(OUT)/ci --update-baseline
+	$(PY) -m grasp_sim ci --baseline $(BASELINE) --workers $(WORKERS) --out $(OUT)/ci --update-baseline
 
 assets:
 	$(PY) -m grasp_sim.world.robots
@@ -82,5 +89,5 @@ speed:
 	$(PY) benchmarks/throughput.py
 
 lint:
-	$(PY) -m ruff check grasp_sim tests benchmarks
+	$(PY) -m ruff check grasp_sim tests benchmarks examples
 	$(PY) -m mypy grasp_sim

@@ -1,9 +1,10 @@
 """The table no paper has: for every trained network, offline accuracy and physical success side by side.
 
-    python benchmarks/model_table.py --data data/sim_v1 [--models models] [--single-trials 4] [--clutter-rounds 10]
+    python benchmarks/model_table.py --data data/sim_v1 [--models grasp_sim/resources/models] [--single-trials 4]
+                                     [--clutter-rounds 10]
                                      [--multi-rounds 10] [--workers 2] [--only NAME ...]
 
-For each ``models/<name>/<name>.pt`` (with its manifest):
+For each ``grasp_sim/resources/models/<name>/<name>.pt`` (with its manifest):
 
 * parameters (from the manifest) and CPU latency (median of 20 forward passes, batch 1, 2 threads, at its input size);
 * rectangle accuracy, top-1, on the dataset's image-wise and object-wise test splits (the first ``--eval-images``
@@ -12,7 +13,7 @@ For each ``models/<name>/<name>.pt`` (with its manifest):
   seeds, hence the same scenes, for every network), policy ``network:<weights>``, refinement off;
 
 then the Spearman rank correlation between image-wise accuracy and each physical success rate. Writes
-``models/TABLE.md`` and ``models/table.json``, and a model card ``models/<name>/<name>.md`` for each network (the
+``<models>/TABLE.md`` and ``<models>/table.json``, and a model card ``<models>/<name>/<name>.md`` for each network (the
 manifest's training data, epochs, wall time, hardware, and the numbers above).
 """
 
@@ -86,7 +87,7 @@ def _cell(p: dict | None) -> str:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", required=True)
-    ap.add_argument("--models", default="models")
+    ap.add_argument("--models", default="grasp_sim/resources/models")
     ap.add_argument("--single-trials", type=int, default=4, help="attempts per object type in 'single'")
     ap.add_argument("--multi-rounds", type=int, default=10)
     ap.add_argument("--clutter-rounds", type=int, default=10)

@@ -6,7 +6,7 @@
 
 Runs each policy (default: ``table_peak_policy:factory`` from ``tests/``, which this script puts on the path:
 every quality peak on bare table, farther from the objects than refinement looks; the shipped default model
-``network:models/fagdnet_long/fagdnet.pt``; ``heuristic``) through the real runner with refinement on, on
+``network:fagdnet_long``; ``heuristic``) through the real runner with refinement on, on
 ``single`` (``--trials`` attempts per object type, 24 types) with the procedural wood table and soft lighting set
 explicitly, into ``OUT/<tag>/<policy>/`` (resumable). For each it reports: attempts, successes, ``no_grasp``,
 executed grasps (a grasp was planned and the arm ran it), how many of those closed on nothing (``empty_grasp``)
@@ -44,7 +44,7 @@ _PATHS = [str(ROOT / "tests"), str(ROOT / "benchmarks")]
 sys.path[:0] = [p for p in _PATHS if p not in sys.path]
 os.environ["PYTHONPATH"] = os.pathsep.join([*_PATHS, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)
 
-DEFAULT_POLICIES = ("table_peak_policy:factory", "network:models/fagdnet_long/fagdnet.pt", "heuristic")
+DEFAULT_POLICIES = ("table_peak_policy:factory", "network:fagdnet_long", "heuristic")
 NARROW_PX = 2.5  # the "closes on a speck" width
 NOT_EXECUTED = {"no_grasp", "policy_error", "policy_timeout", "worker_crash"}
 

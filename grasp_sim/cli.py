@@ -28,7 +28,8 @@ def _int_at_least(minimum: int):
 
 
 #: The shipped default model of ``make bench`` (relative to the repository root).
-DEFAULT_MODEL = "models/fagdnet_long/fagdnet.pt"
+#: The shipped default model of ``make bench`` and the CI suite, by name (``grasp_sim/resources/models/fagdnet_long``).
+DEFAULT_MODEL = "fagdnet_long"
 
 _positive_int = _int_at_least(1)
 _nonneg_int = _int_at_least(0)
@@ -75,7 +76,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     out = Path(args.out or f"results/{protocol.name}-{_safe_name(args.policy)}")
     _warn_if_oversubscribed(args.workers, args.backend)
     if args.policy == "heuristic":
-        print(f"policy: heuristic (the classical depth-only baseline; make bench runs {DEFAULT_MODEL} refined)")
+        print(f"policy: heuristic (the classical depth-only baseline; make bench runs network:{DEFAULT_MODEL} refined)")
     from grasp_sim.bench.runner import default_refine
 
     refine = default_refine(args.policy) if args.refine is None else args.refine
@@ -263,8 +264,9 @@ def cmd_ci(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from grasp_sim.bench.sweep import load_sweep, run_sweep
+    from grasp_sim.resources import sweep_file
 
-    sweep = load_sweep(args.file)
+    sweep = load_sweep(sweep_file(args.file))
     _warn_if_oversubscribed(args.workers or sweep.workers, args.backend or sweep.backend)
     out = Path(args.out or f"results/sweeps/{sweep.name}")
     print(f"sweep {sweep.name}: {len(sweep.cells)} cells into {out}")
@@ -686,7 +688,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument(
         "--baseline",
         required=True,
-        help="baseline JSON (the project's: benchmarks/baselines/ci.json); written with --update-baseline",
+        help="baseline JSON (the project's: grasp_sim/resources/baselines/ci.json); written with --update-baseline",
     )
     c.add_argument(
         "--suite",
@@ -706,7 +708,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(fn=cmd_ci, default_suite=ci_suite)
 
     sw = sub.add_parser("sweep", help="run a grid of policies x protocols x arm/gripper x noise (TOML file)")
-    sw.add_argument("file", help="sweep TOML file (see grasp_sim/bench/sweep.py)")
+    sw.add_argument("file", help="sweep TOML file, or a shipped sweep's name (baselines, noise, appearance)")
     sw.add_argument("--out", default=None, help="results folder (default results/sweeps/<name>)")
     sw.add_argument("--workers", type=_positive_int, default=None, help="default: the sweep file's, else 1")
     sw.add_argument("--resume", action="store_true", help="continue the sweep in --out")

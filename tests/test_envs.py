@@ -214,60 +214,25 @@ def test_seed_and_round_mapping_and_views():
 
 
 # ------------------------------------------------------------------------------------ the README's loops
-README_RANDOM = '''
-import gymnasium as gym
-import grasp_sim.envs  # noqa: F401  (registers grasp_sim/Single-v0, Multi-v0, Clutter-v0)
+def _readme_block(marker: str) -> str:
+    """The README's python code block that contains ``marker`` (the README's own text is what is run)."""
+    import re
+    from pathlib import Path
 
-env = gym.make("grasp_sim/Clutter-v0", action_type="world", render_mode="rgb_array")
-obs, info = env.reset(seed=0)  # the benchmark's round 0 of seed 0; reset() plays round 1, 2, ...
-for _ in range(STEPS):
-    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
-    print(info["round"], info["attempt"], info["object"], info["reason"] or "lifted")
-    frame = env.render()  # (480, 640, 3) uint8, the side camera
-    if terminated or truncated:
-        obs, info = env.reset()
-env.close()
-'''
-
-README_NETWORK = '''
-import gymnasium as gym
-import numpy as np
-import grasp_sim.envs  # noqa: F401
-from grasp_sim.grasping.selection import select_grasps
-from grasp_sim.policies import make_policy
-
-policy = make_policy("network:models/fagdnet_long/fagdnet.pt")
-env = gym.make("grasp_sim/Multi-v0")  # image actions (u, v, theta, width_px), the default
-obs, info = env.reset(seed=0)
-done = False
-while not done:
-    maps = policy.predict(env.unwrapped.policy_observation())  # GraspMaps of the current capture
-    best = select_grasps(maps, k=1, sigma=policy.selection_sigma, min_quality=policy.min_quality)
-    if not best:  # nothing above the threshold: the benchmark records no_grasp and ends the round
-        break
-    g = best[0]
-    obs, reward, terminated, truncated, info = env.step(np.array([g.u, g.v, g.theta, g.width_px]))
-    print(info["attempt"], info["object"], info["reason"] or "lifted")
-    done = terminated or truncated
-env.close()
-'''
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    blocks = [b for b in re.findall(r"```python\n(.*?)```", text, re.S) if marker in b]
+    assert len(blocks) == 1, f"expected one README block with {marker!r}, found {len(blocks)}"
+    return blocks[0]
 
 
 def test_readme_random_loop(capsys):
-    exec(compile(README_RANDOM, "README_RANDOM", "exec"), {"STEPS": 4})
+    code = _readme_block('gym.make("grasp_sim/Clutter-v0", action_type="world"').replace("range(20)", "range(4)")
+    exec(compile(code, "README random loop", "exec"), {})
     assert len(capsys.readouterr().out.strip().splitlines()) == 4
 
 
 def test_readme_network_loop(capsys):
-    from pathlib import Path
-
-    if not (Path(__file__).resolve().parents[1] / "models/fagdnet_long/fagdnet.pt").is_file():
-        pytest.skip("the shipped FAGD-Net checkpoint is not in this checkout")
-    cwd = os.getcwd()
-    os.chdir(Path(__file__).resolve().parents[1])  # the snippet names the checkpoint relative to the repository
-    try:
-        exec(compile(README_NETWORK, "README_NETWORK", "exec"), {})
-    finally:
-        os.chdir(cwd)
+    code = _readme_block('gym.make("grasp_sim/Multi-v0")')
+    exec(compile(code, "README network loop", "exec"), {})
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines and any(line.endswith("lifted") for line in lines), lines

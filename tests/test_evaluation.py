@@ -5,7 +5,6 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import threading
-from pathlib import Path
 
 import pytest
 
@@ -14,8 +13,9 @@ from grasp_sim.bench.results import strip_timings
 from grasp_sim.errors import ConfigurationError
 from grasp_sim.networks.checkpoints import load_checkpoint
 from grasp_sim.policies.heuristic import HeuristicPolicy
+from grasp_sim.resources import default_model
 
-MODEL = Path(__file__).resolve().parents[1] / "models" / "fagdnet_long" / "fagdnet.pt"
+MODEL = default_model()
 
 
 def _outcomes(ev):

@@ -421,10 +421,9 @@ def test_network_policy_takes_min_quality_and_crop_from_the_spec(tmp_path):
 
 
 def test_the_shipped_default_model_declares_its_min_quality():
-    from pathlib import Path
 
     from grasp_sim.cli import DEFAULT_MODEL
+    from grasp_sim.resources import shipped_model
 
-    root = Path(__file__).resolve().parents[1]
-    manifest = read_manifest(root / DEFAULT_MODEL)
+    manifest = read_manifest(shipped_model(DEFAULT_MODEL))
     assert manifest["spec"]["min_quality"] == 0.02  # chosen on the development seed (README)

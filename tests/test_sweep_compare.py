@@ -271,9 +271,10 @@ def test_a_sweep_runs_into_one_folder_resumes_and_compares(tmp_path, capsys):
 
 
 def test_the_shipped_sweep_files_parse():
-    from pathlib import Path
 
-    files = sorted((Path(__file__).resolve().parents[1] / "benchmarks" / "sweeps").glob("*.toml"))
+    from grasp_sim.resources import sweeps_dir
+
+    files = sorted(sweeps_dir().glob("*.toml"))
     assert files
     for f in files:
         assert load_sweep(f).cells, f

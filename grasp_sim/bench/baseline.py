@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from grasp_sim import resources
 from grasp_sim.bench.outcomes import ERROR_REASONS
 from grasp_sim.bench.report import CRITERIA, attempt_object
 from grasp_sim.bench.results import AttemptRecord
@@ -64,7 +65,7 @@ DEFAULT_ALPHA = 0.01
 #: An entry with at least this fraction of errored attempts (reasons in ERROR_REASONS) fails the gate.
 ERRORED_FRACTION = DEFAULT_MAX_ERROR_SHARE
 #: The project's committed baseline (``make bench-ci`` / ``make baseline``).
-DEFAULT_BASELINE = Path(__file__).resolve().parents[2] / "benchmarks" / "baselines" / "ci.json"
+DEFAULT_BASELINE = resources.default_baseline()
 #: Layout version of ``comparison.json``.
 COMPARISON_FORMAT = "grasp_sim.ci-comparison/1"
 #: Object name of an entry's own (all-objects) row in JUnit and ``comparison.json``.
@@ -569,7 +570,7 @@ def compare_to_baseline(
 
 # ------------------------------------------------------------------------------------------------ output
 def is_default_baseline(path: str | os.PathLike[str]) -> bool:
-    """Whether ``path`` is the project's committed baseline (``benchmarks/baselines/ci.json``)."""
+    """Whether ``path`` is the project's committed baseline (``grasp_sim/resources/baselines/ci.json``)."""
     try:
         return Path(path).resolve() == DEFAULT_BASELINE
     except OSError:

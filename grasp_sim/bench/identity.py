@@ -50,14 +50,14 @@ def sha256_text(text: str) -> str:
 
 
 def checkpoint_path(policy: str) -> Path | None:
-    """The weights file a ``network:<path>`` policy string names (``.pt``/``.pth``; a ``.json`` manifest names its
-    weights), resolved to an absolute path; None for any other policy string."""
+    """The weights file a ``network:<path or shipped name>`` policy string names (a ``.json`` manifest names its
+    weights), resolved to an absolute path; None for any other policy string
+    (:func:`grasp_sim.networks.checkpoints.resolve_checkpoint`)."""
     if not policy.startswith("network:"):
         return None
-    name = policy.split(":", 1)[1].strip()
-    if not name.endswith((".pt", ".pth", ".json")):
-        return None
-    return Path(name).expanduser().resolve()
+    from grasp_sim.networks.checkpoints import resolve_checkpoint
+
+    return resolve_checkpoint(policy.split(":", 1)[1])
 
 
 def weights_sha256(policy: str) -> str | None:

@@ -1,4 +1,4 @@
-"""Benchmark protocols as TOML files under ``benchmarks/protocols/``.
+"""Benchmark protocols as TOML files under ``grasp_sim/resources/protocols/``.
 
 A protocol names the arm, gripper, camera preset, object set, scene type, counts and seeds, and optionally the
 published numbers of the paper it reproduces (for side-by-side tables). Keys::
@@ -38,6 +38,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from grasp_sim import resources
 from grasp_sim.errors import ConfigurationError, SceneFileError, UnknownNameError
 from grasp_sim.geometry import is_finite_number
 from grasp_sim.world.appearance import Appearance
@@ -49,7 +50,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-PROTOCOLS_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "protocols"
+#: The shipped protocols (:mod:`grasp_sim.resources`; ``GRASP_SIM_DATA`` is read at import).
+PROTOCOLS_DIR = resources.protocols_dir()
 SCENE_KINDS = (*SCENE_TYPES, "file")
 
 
@@ -140,7 +142,7 @@ _PUBLISHED_ENTRY = ("successes", "attempts", "rate", "source", "criterion", "obj
 
 
 def load_protocol(name_or_path: str | Path) -> Protocol:
-    """A protocol by registered name (a file in ``benchmarks/protocols``) or by path to a TOML file.
+    """A protocol by registered name (a file in ``grasp_sim/resources/protocols``) or by path to a TOML file.
 
     Unknown names raise :class:`UnknownNameError`; unreadable or malformed files a :class:`SceneFileError` that
     names the file and the key at fault.

@@ -140,7 +140,7 @@ class GraspEnv(gym.Env):
     """Pick-and-place rounds of a benchmark protocol as Gymnasium episodes (see the module docstring).
 
     Args:
-        protocol: a protocol name (``benchmarks/protocols/<name>.toml``), a path to a protocol TOML file, or a
+        protocol: a protocol name (``grasp_sim/resources/protocols/<name>.toml``), a path to a protocol TOML file, or a
             :class:`~grasp_sim.bench.protocols.Protocol`.
         action_type: ``"image"`` (``(u, v, theta, width_px)``) or ``"world"`` (``(x, y, z, yaw, width)``).
         segmentation: add the ``segmentation`` image (int32, object index per pixel, -1 elsewhere) to the

@@ -1,6 +1,6 @@
 """Weights on disk: state_dict files with a JSON manifest, and official GR-ConvNet checkpoints.
 
-Our format (see ``models/README.md``): ``NAME.pt`` holds only a ``state_dict``
+Our format (see ``grasp_sim/resources/models/README.md``): ``NAME.pt`` holds only a ``state_dict``
 (``torch.save(module.state_dict())``, loadable with ``torch.load(weights_only=True)``); ``NAME.json``
 beside it is the manifest — the :class:`NetworkSpec` (architecture, its arguments, modality and channel
 order, input size, width scale, smoothing), training data, metrics, and the sha256 of the weights file,
@@ -12,7 +12,7 @@ classes are recorded as ``inference.models.grconvnet3.GenerativeResnet`` and ``R
 both through :class:`RestrictedUnpickler`, which maps those names onto :mod:`grasp_sim.networks.grconvnet` and
 allows only the handful of torch / builtin / collections names a module pickle needs: any other global
 (``os.system``, ``builtins.eval``, a class of some other package) raises :class:`GlobalNotAllowed` before
-it is imported, so nothing in the file runs. The trust model is written out in ``models/README.md``.
+it is imported, so nothing in the file runs. The trust model is written out in ``grasp_sim/resources/models/README.md``.
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ class GlobalNotAllowed(CheckpointError, pickle.UnpicklingError):
         self.module, self.name = module, name
         super().__init__(
             f"pickle global {module}.{name} is not allowed: only GR-ConvNet's classes and the torch / "
-            "builtin types a module pickle needs may be loaded (see models/README.md, trust model)"
+            "builtin types a module pickle needs may be loaded (see grasp_sim/resources/models/README.md, trust model)"
         )
 
 
@@ -159,6 +159,29 @@ def read_manifest(path: str | Path) -> dict[str, Any]:
     if manifest["format"] != MANIFEST_FORMAT:
         raise CheckpointError(f"{mpath}: format {manifest['format']!r}, expected {MANIFEST_FORMAT!r}")
     return manifest
+
+
+def resolve_checkpoint(name: str) -> Path | None:
+    """The weights file that ``network:<name>`` means, or None when ``name`` is not a checkpoint.
+
+    In this order: a path ending in ``.pt``/``.pth``/``.json`` (relative paths are tried against the current folder,
+    then against the shipped models folder, e.g. ``ggcnn2/ggcnn2.pt``); a registered architecture name means that
+    architecture with random weights (None); the name of a shipped model folder (``fagdnet_long``) means its
+    weights; anything else (a plug-in ``module:factory``, an entry point) is None.
+    """
+    from grasp_sim import resources
+    from grasp_sim.networks.registry import is_registered
+
+    name = name.strip()
+    if name.endswith((".pt", ".pth", ".json")):
+        p = Path(name).expanduser()
+        if not p.is_absolute() and not p.exists() and (resources.models_dir() / p).exists():
+            p = resources.models_dir() / p
+        return p.resolve()
+    if ":" in name or is_registered(name):
+        return None
+    shipped = resources.shipped_models()
+    return shipped[name].resolve() if name in shipped else None
 
 
 def load_checkpoint(

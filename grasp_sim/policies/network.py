@@ -102,15 +102,18 @@ class NetworkPolicy(Policy):
 
     @classmethod
     def from_name(cls, name: str, checkpoint: str | None = None, crop: str | None = None, **kw: Any) -> NetworkPolicy:
-        """A registered network (or plug-in ``module:factory``), with weights from ``checkpoint`` if given.
+        """A checkpoint path, a shipped model's name (``fagdnet_long``), a registered network (or plug-in
+        ``module:factory`` / entry point), with weights from ``checkpoint`` if given (see
+        :func:`~grasp_sim.networks.checkpoints.resolve_checkpoint` for the order).
 
         Without a checkpoint the network has its random initial weights: useful to check the plumbing, not to
         score grasps. ``crop`` and ``min_quality`` (in ``kw``) default to the spec's (see :meth:`__init__`).
         """
-        if checkpoint is not None or name.endswith((".pt", ".pth", ".json")):
-            from grasp_sim.networks.checkpoints import load_checkpoint
+        from grasp_sim.networks.checkpoints import load_checkpoint, resolve_checkpoint
 
-            module, spec = load_checkpoint(Path(checkpoint or name))
+        path = Path(checkpoint) if checkpoint is not None else resolve_checkpoint(name)
+        if path is not None:  # a checkpoint path, or the name of a shipped model (fagdnet_long)
+            module, spec = load_checkpoint(path)
             return cls(module, spec, crop=crop, trained=True, **kw)
         from grasp_sim.networks import get_network
 

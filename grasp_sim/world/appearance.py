@@ -30,8 +30,9 @@ unchanged. A run compiles its scene once, so one seed is one look for the whole 
 
 Which appearance a benchmark uses is a setting of its protocol, never a silent default: an RGB network can lift
 most objects on a plain table and few on the wood grain, while depth-only policies see the same depth either way.
-Every protocol under ``benchmarks/protocols/`` states ``[appearance] table = "cornell_white", lighting = "soft"``
-(:data:`PLAIN`), and sweeps take ``appearance = [...]`` as a grid axis (:mod:`grasp_sim.bench.sweep`).
+Every shipped protocol (``grasp_sim/resources/protocols/``) states ``[appearance] table = "cornell_white",
+lighting = "soft"`` (:data:`PLAIN`), and sweeps take ``appearance = [...]`` as a grid axis
+(:mod:`grasp_sim.bench.sweep`).
 
 ``Appearance()`` itself — what a protocol file of one's own without ``[appearance]`` and ``SceneConfig()`` get —
 is the same plain table under soft light. The dataset generator pins its own: the wood table under soft light

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import mujoco
 
+from grasp_sim import resources
 from grasp_sim.errors import lookup
 
 __all__ = [
@@ -48,8 +49,8 @@ __all__ = [
     "write_gripper_mjcf",
 ]
 
-#: The repository's ``assets/`` folder.
-ASSETS_DIR = Path(__file__).resolve().parents[2] / "assets"
+#: The package's ``assets/`` folder (:mod:`grasp_sim.resources`; ``GRASP_SIM_DATA`` is read at import).
+ASSETS_DIR = resources.assets_dir()
 #: Name prefix of the gripper's elements in its ``scene.xml`` (e.g. ``gripper/left_pad``).
 SCENE_PREFIX = "gripper/"
 

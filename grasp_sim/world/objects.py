@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 import trimesh
 
+from grasp_sim import resources
 from grasp_sim.errors import lookup
 from grasp_sim.world.decompose import piece_paths, read_obj
 
@@ -25,8 +26,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-#: ``assets/objects`` of this checkout (resolved at run time; never written into files).
-OBJECTS_DIR = Path(__file__).resolve().parents[2] / "assets" / "objects"
+#: The package's ``assets/objects`` (:mod:`grasp_sim.resources`; never written into files).
+OBJECTS_DIR = resources.objects_dir()
 
 #: Gripper strokes (m) used for the catalog's "graspable" columns: Robotiq 2F-85 85 mm, OnRobot RG2 110 mm
 #: (DESIGN.md, manufacturers' datasheets).

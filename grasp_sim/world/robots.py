@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from grasp_sim import resources
 from grasp_sim.errors import lookup
 
 __all__ = [
@@ -47,8 +48,8 @@ __all__ = [
     "write_arm_mjcf",
 ]
 
-#: Repository ``assets/`` folder, resolved relative to this package (never an absolute path of a machine).
-ASSETS_DIR: Path = Path(__file__).resolve().parents[2] / "assets"
+#: The package's ``assets/`` folder (:mod:`grasp_sim.resources`; ``GRASP_SIM_DATA`` is read at import).
+ASSETS_DIR: Path = resources.assets_dir()
 
 JOINT_NAMES: tuple[str, ...] = (
     "shoulder_pan_joint",

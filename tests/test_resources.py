@@ -1,0 +1,61 @@
+"""Every shipped file is found through grasp_sim.resources: inside the package, or under GRASP_SIM_DATA."""
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+import grasp_sim
+from grasp_sim import resources
+from grasp_sim.bench.identity import policy_key
+from grasp_sim.errors import UnknownNameError
+from grasp_sim.networks.checkpoints import resolve_checkpoint
+
+
+def test_the_data_lives_inside_the_package():
+    pkg = Path(grasp_sim.__file__).resolve().parent
+    for kind in resources.KINDS:
+        d = resources.data_dir(kind)
+        assert d.is_dir() and pkg in d.resolve().parents, kind
+    assert (resources.objects_dir() / "banana" / "object.toml").is_file()
+    assert resources.default_baseline().is_file()
+    assert {p.stem for p in resources.protocols_dir().glob("*.toml")} >= {"single", "multi", "clutter", "ci_single"}
+    with pytest.raises(UnknownNameError, match="assets"):
+        resources.data_dir("nope")
+
+
+def test_shipped_models_resolve_by_name_and_architectures_stay_untrained():
+    models = resources.shipped_models()
+    assert "fagdnet_long" in models and models["fagdnet_long"].with_suffix(".json").is_file()
+    assert resources.default_model() == models["fagdnet_long"]
+    assert resolve_checkpoint("fagdnet_long") == models["fagdnet_long"].resolve()
+    # the shipped folder's relative path, and the same file by absolute path, are one checkpoint
+    assert resolve_checkpoint("fagdnet_long/fagdnet.pt") == models["fagdnet_long"].resolve()
+    assert policy_key("network:fagdnet_long") == policy_key(f"network:{models['fagdnet_long']}")
+    # a registered architecture name means that architecture with random weights, even with a shipped folder
+    assert resolve_checkpoint("ggcnn2") is None and policy_key("network:ggcnn2") == "network:ggcnn2@untrained"
+    assert resolve_checkpoint("pkg.mod:factory") is None
+    with pytest.raises(UnknownNameError, match="fagdnet_long"):
+        resources.shipped_model("fagdnet_longer")
+    policy = grasp_sim.make_policy("network:fagdnet_long")
+    assert policy.trained is True and policy.min_quality == pytest.approx(0.02)
+
+
+def test_sweeps_resolve_by_name_or_path(tmp_path):
+    assert resources.sweep_file("baselines") == resources.sweeps_dir() / "baselines.toml"
+    own = tmp_path / "mine.toml"
+    own.write_text("x = 1\n")
+    assert resources.sweep_file(own) == own
+    with pytest.raises(UnknownNameError, match="appearance"):
+        resources.sweep_file("no_such_sweep")
+
+
+def test_another_data_root_overrides_kind_by_kind(tmp_path, monkeypatch):
+    root = tmp_path / "data"
+    (root / "protocols").mkdir(parents=True)
+    shutil.copy(resources.protocols_dir() / "ci_single.toml", root / "protocols" / "lab_single.toml")
+    monkeypatch.setenv(resources.DATA_ENV, str(root))
+    assert resources.protocols_dir() == root / "protocols"
+    assert [p.stem for p in resources.protocols_dir().glob("*.toml")] == ["lab_single"]
+    # a kind the root lacks falls back to the package's
+    assert resources.models_dir() == resources.package_root() / "models"
