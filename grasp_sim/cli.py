@@ -452,7 +452,7 @@ def cmd_convert_checkpoint(args: argparse.Namespace) -> int:
             T = np.eye(4)
             T[2, 3] = height
             ws = ARM_LAYOUTS[cfg.arm].workspace
-            obs = SimpleNamespace(rgbd=SimpleNamespace(K=K, T_world_cam=T), table_z=0.0, workspace=(*ws.x, *ws.y))
+            obs = SimpleNamespace(rgbd=SimpleNamespace(K=K, T_world_cam=T), table_z=0.0, workspace=ws)
             crop_px = NetworkPolicy(module, spec).crop_size_px(obs)
             image_mm = 1000.0 * height / float(K[0, 0])
             where = (

@@ -19,6 +19,7 @@ Conventions (see DESIGN.md):
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -278,3 +279,45 @@ def world_to_pixel(p_world: ArrayLike, K: ArrayLike, T_world_cam: ArrayLike) -> 
 def pixel_to_world(u: float, v: float, depth: float, K: ArrayLike, T_world_cam: ArrayLike) -> FloatArray:
     """Pixel-index ``(u, v)`` with planar depth (m) to a world point."""
     return transform_points(T_world_cam, deproject(u, v, depth, K))
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Axis-aligned box on the table top where objects are placed (metres, world frame): ``x = (lo, hi)``,
+    ``y = (lo, hi)``."""
+
+    x: tuple[float, float]
+    y: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        for name in ("x", "y"):
+            lo, hi = getattr(self, name)
+            if not (is_finite_number(lo) and is_finite_number(hi) and lo < hi):
+                raise ValueError(f"Workspace.{name} must be two finite numbers lo < hi (m), got {(lo, hi)!r}")
+            object.__setattr__(self, name, (float(lo), float(hi)))
+
+    @classmethod
+    def from_bounds(cls, bounds: Workspace | tuple[float, float, float, float]) -> Workspace:
+        """A workspace from itself or from ``(x_lo, x_hi, y_lo, y_hi)``."""
+        if isinstance(bounds, Workspace):
+            return bounds
+        x0, x1, y0, y1 = bounds
+        return cls((x0, x1), (y0, y1))
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """``(x_lo, x_hi, y_lo, y_hi)``, metres."""
+        return (self.x[0], self.x[1], self.y[0], self.y[1])
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        return (0.5 * (self.x[0] + self.x[1]), 0.5 * (self.y[0] + self.y[1]))
+
+    @property
+    def size(self) -> tuple[float, float]:
+        return (self.x[1] - self.x[0], self.y[1] - self.y[0])
+
+    def contains(self, x: float, y: float, margin: float = 0.0) -> bool:
+        return (self.x[0] + margin <= x <= self.x[1] - margin) and (
+            self.y[0] + margin <= y <= self.y[1] - margin
+        )

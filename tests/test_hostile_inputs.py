@@ -29,7 +29,8 @@ from grasp_sim.bench.protocols import (
 from grasp_sim.errors import GraspSimError, SceneFileError
 from grasp_sim.grasping.selection import InvalidMapsError
 from grasp_sim.grasping.types import CropTransform, GraspMaps, ImageGrasp, WorldGrasp
-from grasp_sim.policies.base import POLICIES, Observation, Policy
+from grasp_sim.policies import POLICIES
+from grasp_sim.policies.base import Observation, Policy
 from grasp_sim.policies.oracle import gripper_geometry
 from grasp_sim.policies.pipeline import MAX_GRASP_DISTANCE, NoGraspError, PlannedGrasp, plan_from_output
 from grasp_sim.world.appearance import LIGHTING_PRESETS, TABLE_PRESETS
@@ -459,7 +460,7 @@ def scene():
     world.settle()
     rgbd = world.capture()
     ws = world.sm.layout.workspace
-    obs = Observation(rgbd=rgbd, workspace=(*ws.x, *ws.y), stroke=0.085)
+    obs = Observation(rgbd=rgbd, workspace=ws, stroke=0.085)
     gripper = gripper_geometry("robotiq_2f85")
     return _Scene(obs=obs, obs_gt=Observation(rgbd=rgbd, world=world), n=2, gripper=gripper)
 

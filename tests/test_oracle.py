@@ -24,7 +24,7 @@ def world():
 
 def _obs(world, workspace=True):
     ws = world.sm.layout.workspace
-    return Observation(world.capture(), world=world, workspace=(*ws.x, *ws.y) if workspace else None)
+    return Observation(world.capture(), world=world, workspace=ws if workspace else None)
 
 
 def test_bin_wall_points_cover_the_walls_as_built(world):

@@ -14,7 +14,8 @@ from grasp_sim.bench.results import read_records, strip_timings
 from grasp_sim.bench.runner import run_protocol
 from grasp_sim.errors import SceneFileError, UnknownNameError
 from grasp_sim.grasping.types import CropTransform, GraspMaps
-from grasp_sim.policies.base import POLICIES, Policy
+from grasp_sim.policies import POLICIES
+from grasp_sim.policies.base import Policy
 
 SMALL = {
     "name": "tiny",

@@ -163,7 +163,7 @@ def test_a_configuration_error_in_a_worker_ends_the_run_never_as_worker_crash(tm
 
 
 def test_a_policy_registered_only_in_the_driver_is_refused_by_the_workers(tmp_path):
-    from grasp_sim.policies.base import POLICIES
+    from grasp_sim.policies import POLICIES
 
     POLICIES["notebook_policy"] = lambda: grasp_sim.make_policy("oracle")
     try:
@@ -186,6 +186,10 @@ def test_a_run_that_mostly_errored_writes_its_reports_and_exits_3(tmp_path, caps
     assert errors["errors"] == 5 and errors["attempts"] == 6 and errors["mostly_errors"]
     report = (out / "report.md").read_text()
     assert "does not pass" in report and "5 × RuntimeError: inference server unreachable" in report
+    # latency per stage, from the attempts' timings
+    lat = summary["latency_s"]
+    assert lat["total"]["n"] == 6 and 0 < lat["total"]["median"] <= lat["total"]["p90"] < 120
+    assert "Latency per stage" in report and "| physics" in report
     rows = list(csv.DictReader(open(out / "failed_attempts.csv")))
     assert len(rows) == 5 and {r["reason"] for r in rows} == {"policy_error"}
     assert list(rows[0]) == ["key", "round", "attempt", "seed", "object", "reason", "message", "u", "v", "theta",

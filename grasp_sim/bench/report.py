@@ -158,6 +158,8 @@ class Report:
     errors: ErrorShare | None = None
     #: Figures beside the report: (caption, path relative to the report).
     links: list[tuple[str, str]] = field(default_factory=list)
+    #: Seconds per attempt per stage: {stage: {"median", "p90", "n"}} (:func:`stage_latency`).
+    latency: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -172,6 +174,7 @@ class Report:
             "messages": {k: [{"message": m, "count": n} for m, n in v] for k, v in self.messages.items()},
             "comparison": [r.to_dict() for r in self.comparison],
             "figures": [{"caption": c, "path": p} for c, p in self.links],
+            "latency_s": self.latency,
         }
 
 
@@ -292,6 +295,28 @@ def per_scene_table(
             )
         )
     return rows
+
+
+#: Stages of an attempt's ``timings``, in the order tables list them.
+STAGES = ("physics", "render", "inference", "ik", "bookkeeping", "total")
+
+
+def stage_latency(records: Iterable[AttemptRecord]) -> dict[str, dict[str, float]]:
+    """Median and 90th percentile of each stage's seconds per attempt (attempts that recorded the stage;
+    ``inference`` is the policy's predict plus selection, refinement and deprojection)."""
+    import numpy as np
+
+    per: dict[str, list[float]] = defaultdict(list)
+    for r in _unique(records):
+        for k, v in (r.timings or {}).items():
+            if isinstance(v, (int, float)) and v == v:
+                per[k].append(float(v))
+    out = {}
+    for k in [*STAGES, *sorted(set(per) - set(STAGES))]:
+        if per.get(k):
+            a = np.asarray(per[k])
+            out[k] = {"median": float(np.median(a)), "p90": float(np.percentile(a, 90)), "n": int(a.size)}
+    return out
 
 
 def failure_breakdown(records: Iterable[AttemptRecord]) -> list[FailureRow]:
@@ -445,6 +470,7 @@ def build_report(
         identity=dict(identity) if identity else None,
         messages=top_messages(records),
         errors=error_share(records, max_error_share),
+        latency=stage_latency(records),
     )
 
 
@@ -577,6 +603,13 @@ def render_markdown(report: Report) -> str:
     if report.messages:
         out += ["", "### Most frequent messages per reason", "", *message_lines(report.messages)]
         out += ["", "Every failed attempt: `failed_attempts.csv`."]
+    if report.latency:
+        out += ["", "## Latency per stage (seconds per attempt, wall time in the worker)", ""]
+        rows = [
+            [k, f"{1000 * v['median']:.1f} ms", f"{1000 * v['p90']:.1f} ms", str(v["n"])]
+            for k, v in report.latency.items()
+        ]
+        out.append(_md_table(["Stage", "Median", "90th percentile", "Attempts"], rows, [False, True, True, True]))
     if report.links:
         out += ["", "## Figures", ""]
         out += [f"- [{caption}]({path})" for caption, path in report.links]

@@ -273,7 +273,7 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
             rgbd=rgbd,
             table_z=0.0,
             world=world if policy.uses_ground_truth else None,
-            workspace=(*ws.x, *ws.y),
+            workspace=ws,
             stroke=st["gripper"].stroke,
         )
         outcome: Outcome | None = None
@@ -524,7 +524,7 @@ def preflight(
         rgbd=rgbd,
         table_z=0.0,
         world=world if pol.uses_ground_truth else None,
-        workspace=(*ws.x, *ws.y),
+        workspace=ws,
         stroke=st["gripper"].stroke,
     )
     where = f"policy {policy!r} on the first capture of {protocol.name} round 0 (a check before any round)"

@@ -441,7 +441,7 @@ class GraspEnv(gym.Env):
             rgbd=self._rgbd,
             table_z=0.0,
             world=self.world if ground_truth else None,
-            workspace=(*ws.x, *ws.y),
+            workspace=ws,
             stroke=self.gripper.stroke,
         )
 

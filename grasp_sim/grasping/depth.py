@@ -25,11 +25,12 @@ def workspace_mask(
     depth: np.ndarray,
     K: np.ndarray,
     T_world_cam: np.ndarray,
-    ws: tuple[float, float, float, float],
+    ws: geo.Workspace | tuple[float, float, float, float],
     table_z: float = 0.0,
     margin: float = 0.03,
 ) -> np.ndarray:
-    """Pixels whose ray meets the table plane inside the workspace (+ ``margin``), as a boolean image."""
+    """Pixels whose ray meets the table plane inside the workspace ``ws`` (a :class:`~grasp_sim.geometry.Workspace`
+    or ``(x_lo, x_hi, y_lo, y_hi)``, m) plus ``margin``, as a boolean image."""
     H, W = depth.shape
     vv, uu = np.mgrid[0:H, 0:W]
     dirs = geo.deproject(uu, vv, np.ones_like(uu, float), K) @ np.asarray(T_world_cam)[:3, :3].T
@@ -37,5 +38,5 @@ def workspace_mask(
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (table_z - o[2]) / dirs[..., 2]
     x, y = o[0] + t * dirs[..., 0], o[1] + t * dirs[..., 1]
-    x0, x1, y0, y1 = ws
+    x0, x1, y0, y1 = geo.Workspace.from_bounds(ws).bounds
     return (t > 0) & (x >= x0 - margin) & (x <= x1 + margin) & (y >= y0 - margin) & (y <= y1 + margin)

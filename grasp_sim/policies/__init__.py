@@ -2,6 +2,7 @@
 
 from grasp_sim.policies import heuristic as _heuristic  # noqa: F401  (registers "heuristic")
 from grasp_sim.policies import oracle as _oracle  # noqa: F401  (registers "oracle")
-from grasp_sim.policies.base import POLICIES, Observation, Policy, make_policy, register_policy
+from grasp_sim.policies.base import Observation, Policy
+from grasp_sim.policies.registry import POLICIES, make_policy, register_policy
 
 __all__ = ["POLICIES", "Observation", "Policy", "make_policy", "register_policy"]

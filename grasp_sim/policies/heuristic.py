@@ -23,7 +23,8 @@ from grasp_sim import geometry as geo
 from grasp_sim.grasping.depth import height_map, workspace_mask
 from grasp_sim.grasping.refine import run_around
 from grasp_sim.grasping.types import CropTransform, GraspMaps
-from grasp_sim.policies.base import Observation, Policy, register_policy
+from grasp_sim.policies.base import Observation, Policy
+from grasp_sim.policies.registry import register_policy
 
 
 def _run(

@@ -157,7 +157,7 @@ class NetworkPolicy(Policy):
             return max(8, int(round(self.spec.input_size * self.spec.mm_per_pixel / mm_per_px_full)))
         if obs.workspace is None:
             return min(rgbd.depth.shape)
-        x0, x1, y0, y1 = obs.workspace
+        x0, x1, y0, y1 = obs.workspace.bounds
         side_m = max(x1 - x0, y1 - y0) + 0.06
         return int(math.ceil(side_m * fx / cam_h))
 
@@ -167,7 +167,7 @@ class NetworkPolicy(Policy):
         if obs.workspace is None:
             H, W = rgbd.depth.shape
             return ((W - 1) / 2, (H - 1) / 2)
-        x0, x1, y0, y1 = obs.workspace
+        x0, x1, y0, y1 = obs.workspace.bounds
         u, v, _ = geo.world_to_pixel([(x0 + x1) / 2, (y0 + y1) / 2, obs.table_z], rgbd.K, rgbd.T_world_cam)
         return (u, v)
 

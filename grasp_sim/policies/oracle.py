@@ -29,7 +29,8 @@ from grasp_sim.grasping.execution import ExecutionConfig
 from grasp_sim.grasping.motion import ArmIK, IKFailure, cartesian_line
 from grasp_sim.grasping.selection import GripperGeometry
 from grasp_sim.grasping.types import WorldGrasp
-from grasp_sim.policies.base import Observation, Policy, register_policy
+from grasp_sim.policies.base import Observation, Policy
+from grasp_sim.policies.registry import register_policy
 from grasp_sim.world.grippers import get_gripper
 from grasp_sim.world.objects import get_object
 from grasp_sim.world.scene import BinSpec
@@ -113,7 +114,7 @@ class OraclePolicy(Policy):
             return [c[2] for c in cands]
         # What the arm surely reaches: the workspace and a 3 cm margin. Objects pushed or rolled out of it come
         # after those inside, nearest first, where the arm's IK finds the whole approach, descent and lift.
-        x0, x1, y0, y1 = obs.workspace
+        x0, x1, y0, y1 = obs.workspace.bounds
         m = 0.03
         inside, outside = [], []
         for c in cands:

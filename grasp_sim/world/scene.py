@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from grasp_sim.errors import WorkspaceError
+from grasp_sim.geometry import Workspace  # noqa: F401  (re-exported: the arms' layouts use it)
 from grasp_sim.world.appearance import Appearance, apply_appearance, export_textures
 from grasp_sim.world.camera import CameraPose, add_camera, get_camera_preset
 from grasp_sim.world.grippers import get_gripper, gripper_xml_path, set_grip_force
@@ -34,27 +35,6 @@ CAMERA_NAME = "overhead"
 VIDEO_CAMERA_NAME = "side"
 #: Where unused pool objects wait: far below the floor, contacts off and gravity compensated.
 PARK_Z = -5.0
-
-
-@dataclass(frozen=True)
-class Workspace:
-    """Axis-aligned box on the table top where objects are placed (metres, world frame)."""
-
-    x: tuple[float, float]
-    y: tuple[float, float]
-
-    @property
-    def centre(self) -> tuple[float, float]:
-        return (0.5 * (self.x[0] + self.x[1]), 0.5 * (self.y[0] + self.y[1]))
-
-    @property
-    def size(self) -> tuple[float, float]:
-        return (self.x[1] - self.x[0], self.y[1] - self.y[0])
-
-    def contains(self, x: float, y: float, margin: float = 0.0) -> bool:
-        return (self.x[0] + margin <= x <= self.x[1] - margin) and (
-            self.y[0] + margin <= y <= self.y[1] - margin
-        )
 
 
 @dataclass(frozen=True)

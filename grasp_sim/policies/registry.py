@@ -1,0 +1,57 @@
+"""Policies by name: the registered ones (``oracle``, ``heuristic``), ``network:...`` and plug-in factories.
+
+Registration is explicit: :mod:`grasp_sim.policies.oracle` and :mod:`grasp_sim.policies.heuristic` call
+:func:`register_policy` at the bottom of their modules, and importing :mod:`grasp_sim.policies` imports both.
+A policy registered at run time in a script or notebook is known to that process only (spawned workers import
+modules, not the driver's state): name such a policy as ``package.module:factory`` instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from grasp_sim.errors import ConfigurationError, GraspSimError, lookup
+from grasp_sim.policies.base import Policy
+
+PolicyFactory = Callable[..., Policy]
+POLICIES: dict[str, PolicyFactory] = {}
+
+
+def register_policy(name: str, factory: PolicyFactory) -> None:
+    if name in POLICIES:
+        raise ValueError(f"policy {name!r} is already registered")
+    POLICIES[name] = factory
+
+
+def make_policy(name: str, **kwargs: Any) -> Policy:
+    """A policy by name: registered (``oracle``, ``heuristic``), ``network:<checkpoint, shipped model or network
+    name>``, or a plug-in ``package.module:factory`` (imported, then called with ``kwargs``). Unknown names list
+    the valid ones; a plug-in that cannot be imported, raises or returns no Policy is a ConfigurationError."""
+    if name.startswith("network:"):
+        from grasp_sim.policies.network import NetworkPolicy
+
+        return NetworkPolicy.from_name(name.split(":", 1)[1], **kwargs)
+    if ":" in name:
+        import importlib
+
+        module, _, attr = name.partition(":")
+        try:
+            factory = getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError) as e:
+            raise ConfigurationError(f"policy plug-in {name!r} cannot be loaded: {type(e).__name__}: {e}") from e
+        if not callable(factory):
+            raise ConfigurationError(f"policy plug-in {name!r} is a {type(factory).__name__}, not a callable factory")
+        try:
+            policy = factory(**kwargs)
+        except GraspSimError:
+            raise
+        except Exception as e:
+            raise ConfigurationError(f"policy plug-in {name!r}: the factory raised {type(e).__name__}: {e}") from e
+        if not isinstance(policy, Policy):
+            raise ConfigurationError(f"policy plug-in {name!r} returned {type(policy).__name__}, not a Policy")
+        return policy
+    return lookup("policy", POLICIES, name)(**kwargs)
+
+
+__all__ = ["POLICIES", "PolicyFactory", "make_policy", "register_policy"]
