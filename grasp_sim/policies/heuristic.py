@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from grasp_sim import geometry as geo
-from grasp_sim.grasping.depth import height_map, workspace_mask
+from grasp_sim.grasping.depth import capture_height_map, workspace_mask
 from grasp_sim.grasping.refine import run_around
 from grasp_sim.grasping.types import CropTransform, GraspMaps
 from grasp_sim.policies.base import Observation, Policy
@@ -75,7 +75,7 @@ class HeuristicPolicy(Policy):
         rgbd = obs.rgbd
         depth, K, T = rgbd.depth, rgbd.K, rgbd.T_world_cam
         H, W = depth.shape
-        h = height_map(depth, K, T, obs.table_z)
+        h = capture_height_map(rgbd, obs.table_z)
         fg = np.nan_to_num(h, nan=0.0) > self.min_height
         if obs.workspace is not None:
             fg &= workspace_mask(depth, K, T, obs.workspace, obs.table_z)

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from grasp_sim import geometry as geo
-from grasp_sim.grasping.depth import height_map, workspace_mask
+from grasp_sim.grasping.depth import capture_height_map, workspace_mask
 from grasp_sim.grasping.types import CropTransform, GraspMaps
 from grasp_sim.networks.base import CROP_POLICIES as NETWORK_CROP_POLICIES
 from grasp_sim.policies.base import Observation, Policy
@@ -176,7 +176,7 @@ class NetworkPolicy(Policy):
         rgbd = obs.rgbd
         if self.crop_policy == "workspace" or obs.workspace is None:
             return [self._workspace_centre(obs)]
-        h = np.nan_to_num(height_map(rgbd.depth, rgbd.K, rgbd.T_world_cam, obs.table_z), nan=0.0)
+        h = np.nan_to_num(capture_height_map(rgbd, obs.table_z), nan=0.0)
         fg = (h > 0.01) & workspace_mask(rgbd.depth, rgbd.K, rgbd.T_world_cam, obs.workspace, obs.table_z)
         _, _, stats, cents = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
         order = np.argsort(-stats[1:, cv2.CC_STAT_AREA])[: self.top_n] + 1

@@ -66,11 +66,11 @@ def plan_from_output(
         best = float(np.nanmax(maps.quality)) if maps.quality.size else float("nan")
         raise NoGraspError(f"no pixel of the quality map is above {min_quality:g} (best {best:.3g})")
     if refine:
-        from grasp_sim.grasping.depth import height_map
+        from grasp_sim.grasping.depth import capture_height_map
         from grasp_sim.grasping.refine import pixels_per_metre, refine_grasp
 
         r = obs.rgbd
-        h = height_map(r.depth, r.K, r.T_world_cam, obs.table_z)
+        h = capture_height_map(r, obs.table_z)
         best = refine_grasp(cands, h, pixels_per_metre(r.depth, r.K, cands[0].u, cands[0].v), gripper)
         if best is None:
             raise NoGraspError(f"refinement rejected all {len(cands)} candidate grasps")

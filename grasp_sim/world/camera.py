@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import mujoco  # MUJOCO_GL is set by grasp_sim/__init__.py, which runs before this module
 import numpy as np
@@ -214,6 +215,10 @@ class RGBD:
       range).
     * ``seg`` (H, W) int32, the label of the geom seen at each pixel (object index >= 0; -1 otherwise).
     * ``K`` (3, 3) float64 intrinsics in pixels; ``T_world_cam`` (4, 4) float64, OpenCV camera frame to world.
+
+    A capture is treated as immutable: what is derived from it once (the height map,
+    :func:`grasp_sim.grasping.depth.capture_height_map`) is kept in ``_cache`` (not an argument, not compared,
+    not shown) and shared by every consumer; ``dataclasses.replace`` gives a capture with an empty cache.
     """
 
     rgb: np.ndarray
@@ -221,6 +226,7 @@ class RGBD:
     seg: np.ndarray
     K: np.ndarray
     T_world_cam: np.ndarray
+    _cache: dict[Any, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def height(self) -> int:
@@ -371,8 +377,11 @@ class Camera:
     def capture(self, data: mujoco.MjData, rng: np.random.Generator | None = None) -> RGBD:
         """Render RGB, depth and segmentation of the current state of ``data`` (``mj_forward`` must have run).
 
-        The scene is built once (one ``update_scene``) and rendered three times (colour, depth, segment ids).
-        Depth noise is applied when the camera has a noise model and ``rng`` is given.
+        The scene is built once (one ``update_scene``) and rendered twice: colour, then segment ids and depth
+        together (``mujoco.Renderer`` renders depth and segmentation with the same flags, segment colouring on,
+        so one pass and one read-back of both buffers gives exactly what its two separate passes give; see
+        :meth:`_render_depth_and_ids`). Depth noise is applied when the camera has a noise model and ``rng`` is
+        given.
         """
         r = self._renderer
         if r is None:
@@ -380,12 +389,16 @@ class Camera:
         T = self.T_world_cam(data)
         r.update_scene(data, camera=self._cam_id, scene_option=self._scene_option)
         rgb = r.render()
-        r.enable_depth_rendering()
-        depth = r.render()
-        r.disable_depth_rendering()
-        r.enable_segmentation_rendering()
-        ids = r.render()
-        r.disable_segmentation_rendering()
+        both = self._render_depth_and_ids(r) if self._one_pass_depth_ids else None
+        if both is not None:
+            depth, ids = both
+        else:  # three passes through mujoco.Renderer's public API
+            r.enable_depth_rendering()
+            depth = r.render()
+            r.disable_depth_rendering()
+            r.enable_segmentation_rendering()
+            ids = r.render()
+            r.disable_segmentation_rendering()
 
         # The background renders at the far plane exactly; nothing closer than `near` is drawn.
         depth[depth >= self.far * (1.0 - 1e-5)] = 0.0
@@ -399,6 +412,71 @@ class Camera:
         return RGBD(
             rgb=rgb, depth=depth.astype(np.float32, copy=False), seg=seg, K=self._K.copy(), T_world_cam=T
         )
+
+    #: Render depth and segment ids in one pass (:meth:`_render_depth_and_ids`); False: one pass each.
+    _one_pass_depth_ids = True
+
+    def _render_depth_and_ids(self, r: mujoco.Renderer) -> tuple[np.ndarray, np.ndarray] | None:
+        """Depth (H, W) float32 in metres and segment ids (H, W, 2) int32 ``(objid, objtype)`` of the scene in
+        ``r``, from one ``mjr_render`` and one ``mjr_readPixels`` of both buffers; ``None`` when the renderer does
+        not expose what this needs (then :meth:`capture` renders each through the public API).
+
+        This is ``mujoco.Renderer.render`` (mujoco 3.x-4.x) in depth mode and in segmentation mode folded into one:
+        both modes render with ``mjRND_SEGMENT`` and ``mjRND_IDCOLOR`` on, so the colour buffer holds the segment
+        ids and the depth buffer the same depth as a depth-mode pass; the conversions below are the renderer's
+        own (the same float32/float64 steps), so the results are bit-identical (``tests/test_throughput_levers.py``
+        checks that against the separate passes).
+        """
+        scene, ctx, rect = getattr(r, "_scene", None), getattr(r, "_mjr_context", None), getattr(r, "_rect", None)
+        if not isinstance(scene, mujoco.MjvScene) or not isinstance(ctx, mujoco.MjrContext) or rect is None:
+            return None
+        gl = getattr(r, "_gl_context", None)
+        H, W = self.height, self.width
+        original_flags = scene.flags.copy()
+        try:
+            scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+            scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+            if gl:
+                gl.make_current()
+            rgb_ids = np.empty((H, W, 3), dtype=np.uint8)
+            depth = np.empty((H, W), dtype=np.float32)
+            mujoco.mjr_render(rect, scene, ctx)
+            mujoco.mjr_readPixels(rgb_ids, depth, rect, ctx)
+        finally:
+            np.copyto(scene.flags, original_flags)
+
+        # Depth: the renderer's hyperbolic (reversed-z) un-projection, float32 coefficients, float64 arithmetic.
+        extent = self._model.stat.extent
+        zfar = np.float32(self._model.vis.map.zfar * extent)
+        znear = np.float32(self._model.vis.map.znear * extent)
+        out_64 = depth.astype(np.float64)
+        if scene.camera[0].orthographic:
+            out_64 = zfar - out_64 * (zfar - znear)
+        else:
+            c_coef = -(zfar + znear) / (zfar - znear)
+            d_coef = -(np.float32(2) * zfar * znear) / (zfar - znear)
+            c_coef = np.float32(-0.5) * c_coef - np.float32(0.5)
+            d_coef = np.float32(-0.5) * d_coef
+            out_64 = d_coef / (out_64 + c_coef)
+        depth[:] = out_64.astype(np.float32)
+
+        # Segment ids: colour (24-bit segid + 1, 0 = background) to (objid, objtype), -1 where nothing.
+        image3 = rgb_ids.astype(np.uint32)
+        segimage = image3[:, :, 0] + image3[:, :, 1] * (2**8) + image3[:, :, 2] * (2**16)
+        ngeoms = scene.ngeom
+        segid2output = np.full((ngeoms + 1, 2), fill_value=-1, dtype=np.int32)
+        visible = [g for g in scene.geoms[:ngeoms] if g.segid != -1]
+        segid2output[np.array([g.segid + 1 for g in visible], np.int32), 0] = np.array(
+            [g.objid for g in visible], np.int32
+        )
+        segid2output[np.array([g.segid + 1 for g in visible], np.int32), 1] = np.array(
+            [g.objtype for g in visible], np.int32
+        )
+        ids = segid2output[segimage]
+        if gl:  # EGL, OSMesa and GLFW images come out upside down
+            depth = np.ascontiguousarray(np.flipud(depth))
+            ids = np.ascontiguousarray(np.flipud(ids))
+        return depth, ids
 
     def close(self) -> None:
         """Free the renderer (and its GL context). Further captures raise."""
