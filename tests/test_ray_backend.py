@@ -79,3 +79,16 @@ def test_resume_on_ray_after_a_process_pool_run(tmp_path, local_cluster):
 def test_address_without_ray_backend_is_refused(tmp_path):
     with pytest.raises(ValueError, match="ray backend only"):
         run_protocol(parse_protocol(dict(SMALL)), "oracle", tmp_path, address="auto", progress=False)
+
+
+def test_a_configuration_error_in_a_ray_actor_ends_the_run(tmp_path, local_cluster):
+    """The policy builds in the driver but refuses in the actors: the run stops with that message, not as
+    worker_crash records."""
+    from grasp_sim.errors import ConfigurationError
+
+    pr = parse_protocol(dict(SMALL))
+    out = tmp_path / "cfg"
+    with pytest.raises(ConfigurationError, match="refused this worker"):
+        run_protocol(pr, "verdict_policies:fails_in_workers", out, workers=2, progress=False, figures=0,
+                     backend="ray")  # fmt: skip
+    assert "worker_crash" not in ((out / "results.jsonl").read_text() if (out / "results.jsonl").exists() else "")

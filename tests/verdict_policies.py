@@ -29,8 +29,19 @@ def raises_after_first() -> Policy:
     return RaisesAfterFirst()
 
 
+def _in_ray_actor() -> bool:
+    import sys
+
+    if "ray" not in sys.modules:
+        return False
+    import ray
+
+    return ray.is_initialized() and ray.get_runtime_context().get_actor_id() is not None
+
+
 def fails_in_workers() -> Policy:
-    """Builds in the driver, refuses in a spawned worker (like a licence or a GPU only the driver has)."""
-    if multiprocessing.parent_process() is not None:
+    """Builds in the driver, refuses in a worker — a spawned process or a Ray actor (like a licence or a GPU
+    only the driver has)."""
+    if multiprocessing.parent_process() is not None or _in_ray_actor():
         raise ConfigurationError("the weights server refused this worker")
     return make_policy("oracle")
