@@ -209,6 +209,26 @@ def _grasp_dict(planned) -> dict[str, Any] | None:
     return out
 
 
+def policy_observation(world, rgbd, gripper, ground_truth: bool = False):
+    """What a policy sees of one capture: the image, the table height, the workspace, the gripper's stroke, and
+    the world itself only for policies that declare ``uses_ground_truth`` (the runner, preflight and the
+    Gymnasium environment build it here, one way)."""
+    from grasp_sim.policies.base import Observation
+
+    return Observation(
+        rgbd=rgbd,
+        table_z=0.0,
+        world=world if ground_truth else None,
+        workspace=world.sm.layout.workspace,
+        stroke=gripper.stroke,
+    )
+
+
+def execution_outcome(res) -> Outcome:
+    """The attempt's outcome from an :class:`~grasp_sim.grasping.execution.Executor` result."""
+    return Outcome.ok(res.placed) if res.lifted else Outcome.fail(res.reason or "empty_grasp", res.message)
+
+
 def plan_round(protocol: Protocol, world, rng: np.random.Generator, round_index: int):
     """The scene of one round: single → object ``round // attempts_per_object``; file → the scene file;
     otherwise the protocol's generator with its parameters."""
@@ -225,7 +245,6 @@ def plan_round(protocol: Protocol, world, rng: np.random.Generator, round_index:
 def run_round(task: RoundTask) -> list[dict[str, Any]]:
     """Run one round in this process; returns its attempt records (as dicts)."""
     from grasp_sim.errors import AttemptFailure, ConfigurationError
-    from grasp_sim.policies.base import Observation
     from grasp_sim.policies.pipeline import plan_from_output
 
     pr = task.protocol
@@ -268,14 +287,7 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
         t0 = time.perf_counter()
         rgbd = world.capture(rng)
         timings["render"] = time.perf_counter() - t0
-        ws = world.sm.layout.workspace
-        obs = Observation(
-            rgbd=rgbd,
-            table_z=0.0,
-            world=world if policy.uses_ground_truth else None,
-            workspace=ws,
-            stroke=st["gripper"].stroke,
-        )
+        obs = policy_observation(world, rgbd, st["gripper"], ground_truth=policy.uses_ground_truth)
         outcome: Outcome | None = None
         stage = "predict"
         t0 = time.perf_counter()
@@ -326,7 +338,7 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
             timings["ik"] += res.timings["ik"]
             if res.object_index is not None:
                 target_name = pool[res.object_index]
-            outcome = Outcome.ok(res.placed) if res.lifted else Outcome.fail(res.reason or "empty_grasp", res.message)
+            outcome = execution_outcome(res)
             if res.lifted:
                 removed += 1
             if res.reason == "unstable_sim":
@@ -509,7 +521,6 @@ def preflight(
     from grasp_sim.errors import AttemptFailure, ConfigurationError
     from grasp_sim.grasping.selection import validate_maps
     from grasp_sim.grasping.types import GraspMaps
-    from grasp_sim.policies.base import Observation
     from grasp_sim.policies.pipeline import validate_world_grasp
 
     st = _worker_state(protocol, policy, policy_kwargs, f"preflight-{uuid.uuid4().hex}", prebuilt)
@@ -519,14 +530,7 @@ def preflight(
     world.reset(list(plan.placements))
     world.settle(max_time=plan.settle_time)
     rgbd = world.capture(rng)
-    ws = world.sm.layout.workspace
-    obs = Observation(
-        rgbd=rgbd,
-        table_z=0.0,
-        world=world if pol.uses_ground_truth else None,
-        workspace=ws,
-        stroke=st["gripper"].stroke,
-    )
+    obs = policy_observation(world, rgbd, st["gripper"], ground_truth=pol.uses_ground_truth)
     where = f"policy {policy!r} on the first capture of {protocol.name} round 0 (a check before any round)"
     t0 = time.perf_counter()
     try:

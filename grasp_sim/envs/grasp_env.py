@@ -83,6 +83,7 @@ import numpy as np
 from gymnasium import spaces
 
 from grasp_sim.bench.protocols import Protocol, load_protocol
+from grasp_sim.bench.runner import execution_outcome, policy_observation
 from grasp_sim.errors import ConfigurationError, WorkspaceError
 
 ACTION_TYPES = ("image", "world")
@@ -324,7 +325,7 @@ class GraspEnv(gym.Env):
             timings["ik"] += res.timings["ik"]
             if res.object_index is not None:
                 target_name = pool[res.object_index]
-            outcome = Outcome.ok(res.placed) if res.lifted else Outcome.fail(res.reason or "empty_grasp", res.message)
+            outcome = execution_outcome(res)
             if res.lifted:
                 self._removed += 1
             if res.reason == "unstable_sim":
@@ -431,19 +432,10 @@ class GraspEnv(gym.Env):
     def policy_observation(self, ground_truth: bool = False):
         """The current capture as a :class:`grasp_sim.policies.Observation`, built like the benchmark's: pass
         ``ground_truth=policy.uses_ground_truth`` (the oracle needs the world)."""
-        from grasp_sim.policies.base import Observation
-
         self._check_open()
         if self._rgbd is None:
             raise RuntimeError("no capture yet: call reset() first")
-        ws = self.world.sm.layout.workspace
-        return Observation(
-            rgbd=self._rgbd,
-            table_z=0.0,
-            world=self.world if ground_truth else None,
-            workspace=ws,
-            stroke=self.gripper.stroke,
-        )
+        return policy_observation(self.world, self._rgbd, self.gripper, ground_truth=ground_truth)
 
     def _observation(self) -> dict[str, np.ndarray]:
         r = self._rgbd
