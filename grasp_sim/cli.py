@@ -595,6 +595,28 @@ def cmd_catalog(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_import_objects(args: argparse.Namespace) -> int:
+    from grasp_sim.world.importer import import_objects
+
+    reports = import_objects(
+        Path(args.src),
+        fmt=args.format,
+        prefix=args.prefix,
+        out=None if args.out is None else Path(args.out),
+        density=args.density,
+        only=tuple(args.only or ()),
+        max_min_width=None if args.max_width_mm is None else args.max_width_mm / 1000.0,
+    )
+    for r in reports:
+        dims = " x ".join(f"{d * 1000:.0f}" for d in r["dimensions"])
+        print(
+            f"{r['name']:32s} {dims:>16s} mm  {r['mass'] * 1000:7.1f} g  {r['pieces']:3d} pieces ({r['collision']})"
+            f"  inertia of {r['inertia_from']}"
+        )
+    print(f"{len(reports)} object(s) imported")
+    return 0
+
+
 def cmd_protocols(args: argparse.Namespace) -> int:
     from grasp_sim.bench.protocols import list_protocols, load_protocol
 
@@ -841,6 +863,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     nw.set_defaults(fn=cmd_networks)
     sub.add_parser("catalog", help="the object catalog").set_defaults(fn=cmd_catalog)
+    im = sub.add_parser("import-objects", help="import external meshes (YCB, a folder of OBJ/STL) as library objects")
+    im.add_argument("src", help="source folder (the prepared YCB copy, or a folder of <name>.obj|.stl)")
+    im.add_argument("--prefix", default="", help="prefix of the object names, e.g. ycb_")
+    im.add_argument("--format", choices=("ycb", "obj"), default="ycb")
+    im.add_argument("--density", type=float, default=None, metavar="KG_M3", help="for objects without a mass")
+    im.add_argument("--out", default=None, metavar="DIR", help="default: the package's assets/objects")
+    im.add_argument("--only", nargs="+", default=None, metavar="ID", help="only these ids (YCB) or mesh names")
+    im.add_argument(
+        "--max-width-mm",
+        type=float,
+        default=None,
+        help="only objects whose smaller x/y extent is at most this (80: what a 2F-85 closes on top-down)",
+    )
+    im.set_defaults(fn=cmd_import_objects)
     sub.add_parser("protocols", help="list benchmark protocols").set_defaults(fn=cmd_protocols)
     return ap
 

@@ -304,7 +304,7 @@ def test_protocol_files_parse_or_name_the_fault(workdir, data):
             p = load_protocol(path)
     except GraspSimError as e:
         event(f"error: {str(e).removeprefix(f'{path}: ')[:14]}")
-        _check_error(e, path, [*data, "scene", "objects"])
+        _check_error(e, path, [*data, "scene", "objects", "scene_file"])  # a missing scene_file is named too
     else:
         event("parsed")
         _check_protocol(p)

@@ -19,7 +19,9 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 CATALOG = objects.load_catalog()
-NAMES = sorted(CATALOG)
+#: The procedural objects (object_shapes recipes); the imported YCB ones are checked in tests/test_importer.py.
+NAMES = sorted(object_shapes.RECIPES)
+YCB = sorted(n for n, s in CATALOG.items() if s.category == "ycb")
 
 
 def _toml(obj: objects.ObjectSpec) -> dict:
@@ -54,7 +56,8 @@ def test_catalog_has_the_required_objects():
     }
     assert cats["vrep"] == {"banana", "soda_can", "box", "binder_clip", "detergent_bottle", "lego_brick"}
     assert len(cats["household"]) >= 12
-    assert {s.category for s in CATALOG.values()} == set(cats)
+    assert {CATALOG[n].category for n in NAMES} == set(cats)
+    assert {s.category for s in CATALOG.values()} <= set(cats) | {"ycb"}
     levels = [CATALOG[n].complexity for n in cats["adversarial"]]
     assert len(levels) >= 6 and len(set(levels)) == len(levels) and set(range(1, 7)) <= set(levels)
     assert all(CATALOG[n].complexity is None for n in cats["vrep"] | cats["household"])
@@ -68,8 +71,10 @@ def test_object_sets_match_the_catalog():
     assert set(objects.get_object_set("adversarial")) == {
         n for n, s in CATALOG.items() if s.category == "adversarial"
     }
-    assert sorted(objects.get_object_set("default")) == NAMES
-    assert set(object_shapes.RECIPES) == set(NAMES)
+    assert sorted(objects.get_object_set("default")) == NAMES and len(NAMES) == 24
+    assert set(object_shapes.RECIPES) == {n for n, s in CATALOG.items() if s.category != "ycb"}
+    assert sorted(objects.get_object_set("ycb_all")) == YCB
+    assert set(objects.get_object_set("ycb")) <= set(YCB)
 
 
 def test_unknown_names_list_the_valid_ones():
@@ -151,7 +156,7 @@ def test_adversarial_complexity_is_graded():
 
 
 def test_graspable_by_agrees_with_min_grasp_width():
-    for obj in CATALOG.values():
+    for obj in (CATALOG[n] for n in NAMES):
         for stroke in (0.02, 0.05, 0.085, 0.11):
             assert obj.graspable_by(stroke) == (obj.min_grasp_width + 0.01 <= stroke)
         assert obj.graspable_by(obj.min_grasp_width + 0.02) and not obj.graspable_by(obj.min_grasp_width)
@@ -204,12 +209,12 @@ def test_catalog_loads_and_compiles_without_coacd(monkeypatch):
     objects.load_catalog.cache_clear()
     try:
         catalog = objects.load_catalog()
-        assert sorted(catalog) == NAMES
+        assert sorted(catalog) == sorted(CATALOG)
         spec = mujoco.MjSpec()
         for n, obj in catalog.items():
             objects.add_object_body(spec, obj, n)
         model = spec.compile()
-        assert model.nbody == len(NAMES) + 1
+        assert model.nbody == len(CATALOG) + 1
     finally:
         objects.load_catalog.cache_clear()
 

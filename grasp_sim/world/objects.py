@@ -45,7 +45,9 @@ class ObjectSpec:
 
     ``dimensions`` is the bounding box (x, y, z) of the resting pose; ``min_grasp_width`` the smallest
     horizontal width of the resting object over yaw (min caliper of the xy projection of the mesh, or of its
-    top-graspable part, ``grasp_part``, e.g. a mug's handle).
+    top-graspable part, ``grasp_part``, e.g. a mug's handle). ``rgba`` is the object's own colour (imported
+    objects with a known mean colour; else the scene picks one), ``inertia_from`` ``"visual"`` or
+    ``"collision"`` (the convex pieces: for an imported visual mesh that is not closed).
     """
 
     name: str
@@ -62,6 +64,8 @@ class ObjectSpec:
     source: str = ""
     grasp_part: str = "whole"
     decomposition_hash: str = ""
+    rgba: tuple[float, float, float, float] | None = None
+    inertia_from: str = "visual"
 
     def graspable_by(self, stroke: float, clearance: float = 0.01) -> bool:
         """True when a parallel gripper of ``stroke`` (m) opens ``clearance`` (m) wider than the object."""
@@ -92,6 +96,8 @@ def _read_spec(folder: Path) -> ObjectSpec:
         source=d.get("source", ""),
         grasp_part=d.get("grasp_part", "whole"),
         decomposition_hash=d["decomposition_hash"],
+        rgba=tuple(float(x) for x in d["rgba"]) if "rgba" in d else None,  # type: ignore[arg-type]
+        inertia_from=d.get("inertia_from", "visual"),
     )
 
 
@@ -129,12 +135,65 @@ _HOUSEHOLD = (
 )
 _ADVERSARIAL = ("adv_c1", "adv_c2", "adv_c3", "adv_c4", "adv_c5", "adv_c6")
 
-#: Named object sets. ``default`` is every object of the library.
+#: The imported YCB objects (``python -m grasp_sim import-objects /work/shared/ycb --prefix ycb_
+#: --max-width-mm 80``: the ones whose smaller x/y extent a 2F-85 can close on top-down; YCB_ATTRIBUTION.md).
+_YCB_ALL = (
+    "ycb_003_cracker_box",
+    "ycb_004_sugar_box",
+    "ycb_005_tomato_soup_can",
+    "ycb_006_mustard_bottle",
+    "ycb_009_gelatin_box",
+    "ycb_010_potted_meat_can",
+    "ycb_012_strawberry",
+    "ycb_013_apple",
+    "ycb_014_lemon",
+    "ycb_015_peach",
+    "ycb_016_pear",
+    "ycb_017_orange",
+    "ycb_018_plum",
+    "ycb_021_bleach_cleanser",
+    "ycb_026_sponge",
+    "ycb_030_fork",
+    "ycb_032_knife",
+    "ycb_038_padlock",
+    "ycb_040_large_marker",
+    "ycb_050_medium_clamp",
+    "ycb_055_baseball",
+    "ycb_056_tennis_ball",
+    "ycb_057_racquetball",
+    "ycb_058_golf_ball",
+    "ycb_061_foam_brick",
+    "ycb_062_dice",
+    "ycb_063_a_marbles",
+    "ycb_063_b_marbles",
+    "ycb_065_a_cups",
+    "ycb_065_b_cups",
+    "ycb_065_c_cups",
+    "ycb_065_d_cups",
+    "ycb_065_e_cups",
+    "ycb_070_b_colored_wood_blocks",
+    "ycb_072_c_toy_airplane",
+    "ycb_072_d_toy_airplane",
+    "ycb_073_b_lego_duplo",
+    "ycb_073_c_lego_duplo",
+    "ycb_073_d_lego_duplo",
+    "ycb_073_e_lego_duplo",
+    "ycb_073_f_lego_duplo",
+)
+#: The YCB objects the oracle grasps in >= 90 % of ``ycb_single`` attempts (10 per object, seed 0): all but
+#: the bag of marbles (6/10 lifted; the 4 failures are all ``slipped``, "was between the pads but fell during
+#: the lift"; its collision is 33 convex pieces; why it slips was not analysed further).
+_YCB_OUT: tuple[str, ...] = ("ycb_063_a_marbles",)
+_YCB = tuple(n for n in _YCB_ALL if n not in _YCB_OUT)
+
+#: Named object sets. ``default`` is the 24 procedural objects (not the imported YCB ones: ``ycb``, ``ycb_all``).
 OBJECT_SETS: dict[str, tuple[str, ...]] = {
     "vrep6": _VREP6,
     "household": _HOUSEHOLD,
     "adversarial": _ADVERSARIAL,
     "default": _VREP6 + _HOUSEHOLD + _ADVERSARIAL,
+    "ycb": _YCB,
+    "ycb_all": _YCB_ALL,
 }
 
 
@@ -144,19 +203,23 @@ def get_object_set(name: str) -> tuple[str, ...]:
 
 
 @functools.lru_cache(maxsize=256)
-def _unit_mass_properties(visual_mesh: Path) -> tuple[float, tuple[float, ...], tuple[float, ...]]:
-    """Volume (m^3), centre of mass (3,) and inertia about it per unit density (row-major 3x3) of a mesh."""
-    v, f = read_obj(visual_mesh)
-    mp = trimesh.Trimesh(v, f, process=False).mass_properties
+def _unit_mass_properties(*meshes: Path) -> tuple[float, tuple[float, ...], tuple[float, ...]]:
+    """Volume (m^3), centre of mass (3,) and inertia about it per unit density (row-major 3x3) of closed
+    meshes taken together (overlaps count twice)."""
+    parts = [read_obj(m) for m in meshes]
+    mesh = trimesh.util.concatenate([trimesh.Trimesh(v, f, process=False) for v, f in parts])
+    mp = mesh.mass_properties
     return float(mp["volume"]), tuple(mp["center_mass"]), tuple(np.asarray(mp["inertia"]).ravel())
 
 
 def inertial(obj: ObjectSpec) -> tuple[np.ndarray, np.ndarray]:
     """Centre of mass (3,) in the object frame and full inertia ``(Ixx, Iyy, Izz, Ixy, Ixz, Iyz)`` (kg m^2).
 
-    Uniform density over the visual mesh, scaled to the object's mass.
+    Uniform density over the visual mesh (or the convex pieces, ``inertia_from = "collision"``), scaled to
+    the object's mass.
     """
-    volume, com, inertia = _unit_mass_properties(obj.visual_mesh)
+    meshes = obj.collision_meshes if obj.inertia_from == "collision" else (obj.visual_mesh,)
+    volume, com, inertia = _unit_mass_properties(*meshes)
     I = np.asarray(inertia).reshape(3, 3) * (obj.mass / volume)
     return np.asarray(com), np.array([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]])
 

@@ -265,7 +265,8 @@ def build_spec(config: SceneConfig) -> mujoco.MjSpec:
         CameraPose.look_at((cx + 0.55 * reach, cy + 0.45 * reach, 0.5 * reach), (0.5 * cx, -0.15, 0.1), up=(0, 0, 1)),
     )
     for i, obj in enumerate(objects):
-        add_object_body(spec, obj, f"obj{i}_{obj.name}", pos=(3.0 + 0.5 * i, 3.0, PARK_Z), rgba=object_colour(obj.name))
+        rgba = obj.rgba or object_colour(obj.name)  # an imported object's own mean colour, when it has one
+        add_object_body(spec, obj, f"obj{i}_{obj.name}", pos=(3.0 + 0.5 * i, 3.0, PARK_Z), rgba=rgba)
     apply_appearance(spec, config.appearance, table_geom="table_top", floor_geom="floor")
     return spec
 
