@@ -103,7 +103,10 @@ def _load_mesh(path: Path) -> trimesh.Trimesh:
             v, f = read_obj(path)
             mesh = trimesh.Trimesh(v, f, process=False)
         else:
-            mesh = trimesh.load(path, force="mesh", process=False)
+            loaded = trimesh.load(path, force="mesh", process=False)
+            if not isinstance(loaded, trimesh.Trimesh):
+                raise ImportObjectError(f"{path}: not a single triangle mesh ({type(loaded).__name__})")
+            mesh = loaded
     except (ValueError, IndexError, OSError) as e:
         raise ImportObjectError(f"{path}: cannot read the mesh ({e})") from e
     if len(mesh.faces) == 0 or not np.all(np.isfinite(mesh.vertices)):

@@ -208,6 +208,7 @@ def _unit_mass_properties(*meshes: Path) -> tuple[float, tuple[float, ...], tupl
     meshes taken together (overlaps count twice)."""
     parts = [read_obj(m) for m in meshes]
     mesh = trimesh.util.concatenate([trimesh.Trimesh(v, f, process=False) for v, f in parts])
+    assert isinstance(mesh, trimesh.Trimesh)  # concatenating Trimesh objects gives one Trimesh
     mp = mesh.mass_properties
     return float(mp["volume"]), tuple(mp["center_mass"]), tuple(np.asarray(mp["inertia"]).ravel())
 
