@@ -16,7 +16,7 @@ and ``OUT/after/summary.json`` both exist it also prints them side by side.
 To measure the code before a change, run with ``--tag before`` on that code, then ``--tag after`` on the new one
 (same seed and trials: the scenes are identical); or run ``--tag before`` on the new code with
 ``--legacy-refine FILE``, a copy of the old ``grasp_sim/grasping/refine.py``
-(``git show REV:grasp_sim/grasping/refine.py > /tmp/refine_before.py``): each worker then swaps that file's
+(``git show REV:grasp_sim/grasping/refine.py > refine_before.py``): each worker then swaps that file's
 ``refine_grasp`` in for the current one (the policy is wrapped as ``refine_empty_jaws:legacy_policy``).
 
 Measured (``--trials 2``, seed 0, 2 workers, 48 attempts per policy; before = ``--legacy-refine`` with the

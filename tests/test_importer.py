@@ -22,7 +22,8 @@ else:  # pragma: no cover
 
 CATALOG = objects.load_catalog()
 YCB = sorted(n for n, s in CATALOG.items() if s.category == "ycb")
-YCB_SRC = Path("/work/shared/ycb")
+#: the prepared YCB copy, in the shared folder beside the checkout (where the project keeps it)
+YCB_SRC = Path(__file__).resolve().parents[2] / "shared" / "ycb"
 #: coacd kept cheap for the tests (the library's COACD settings take a few seconds on the L-shape).
 FAST_COACD = DecompositionParams(method="coacd", threshold=0.1, max_convex_hull=4, resolution=500, mcts_iterations=50)
 

@@ -4,7 +4,7 @@ Two source layouts:
 
 * ``ycb`` -- the prepared YCB copy (one folder per object: ``visual.obj``, ``collision/part_NN.obj`` convex
   pieces or a ``collision_primitive`` in ``meta.json``, ``meta.json`` with mass and mean colour), e.g.
-  ``/work/shared/ycb``;
+  ``../shared/ycb`` beside this project's checkout;
 * ``obj`` -- a folder of ``<name>.obj`` / ``<name>.stl`` meshes in metres, each with optional convex pieces
   ``<name>/collision/*.obj`` and an optional ``<name>.json`` (``{"mass": kg, "rgb": [r, g, b], "source": ..,
   "license": .., "attribution": ..}``).
@@ -48,7 +48,7 @@ import trimesh
 
 from grasp_sim.errors import ConfigurationError
 from grasp_sim.world.decompose import DecompositionParams, canonical_obj, decompose, obj_text, read_obj
-from grasp_sim.world.object_shapes import COACD, OBJECT_FRICTION, min_caliper_width
+from grasp_sim.world.object_shapes import COACD, OBJECT_FRICTION, min_caliper_width, toml_value
 
 #: Largest and smallest allowed bounding-box extent (m): outside, the scale is taken to be wrong (mm, inches).
 MAX_EXTENT, MIN_EXTENT = 1.0, 0.005
@@ -242,20 +242,6 @@ def _closed_volume(mesh: trimesh.Trimesh) -> float | None:
 
 
 # ------------------------------------------------------------------------------------------------ writing
-def _toml_value(v: object) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", " ") + '"'
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        return repr(round(float(v), 6))
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
 def _content_hash(v: np.ndarray, f: np.ndarray, pieces: Sequence[tuple[np.ndarray, np.ndarray]], how: str) -> str:
     h = hashlib.sha256()
     for a, b in [(v, f), *pieces]:
@@ -357,13 +343,13 @@ def import_object(
         ("decomposition_hash", h, "sha256[:12] of the visual and piece arrays + [import] collision"),
     ]
     lines = ["# Written by grasp_sim.world.importer (python -m grasp_sim import-objects) -- do not edit; re-import."]
-    lines += [f"{k} = {_toml_value(val)}" + (f"  # {c}" if c else "") for k, val, c in top]
+    lines += [f"{k} = {toml_value(val)}" + (f"  # {c}" if c else "") for k, val, c in top]
     lines += [
         "",
         "[import]",
-        f"source_file = {_toml_value(so.visual_path.parent.name + '/' + so.visual_path.name)}",
-        f"collision = {_toml_value(how)}",
-        f"offset = {_toml_value([round(float(s), 6) for s in shift])}  # m added to the source coordinates",
+        f"source_file = {toml_value(so.visual_path.parent.name + '/' + so.visual_path.name)}",
+        f"collision = {toml_value(how)}",
+        f"offset = {toml_value([round(float(s), 6) for s in shift])}  # m added to the source coordinates",
     ]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -135,7 +135,7 @@ _HOUSEHOLD = (
 )
 _ADVERSARIAL = ("adv_c1", "adv_c2", "adv_c3", "adv_c4", "adv_c5", "adv_c6")
 
-#: The imported YCB objects (``python -m grasp_sim import-objects /work/shared/ycb --prefix ycb_
+#: The imported YCB objects (``python -m grasp_sim import-objects ../shared/ycb --prefix ycb_
 #: --max-width-mm 80``: the ones whose smaller x/y extent a 2F-85 can close on top-down; YCB_ATTRIBUTION.md).
 _YCB_ALL = (
     "ycb_003_cracker_box",
