@@ -11,6 +11,7 @@ import pytest
 
 from grasp_sim.grasping import depth as depth_mod
 from grasp_sim.grasping.depth import capture_height_map, workspace_mask
+from grasp_sim.grasping.depth import height_map as real_height_map  # bound before any test counts the calls
 from grasp_sim.world.objects import get_object_set
 from grasp_sim.world.scene import SceneConfig
 from grasp_sim.world.world import Placement, World
@@ -69,21 +70,27 @@ def test_one_pass_depth_and_ids_equal_the_separate_passes(worlds):
         assert np.array_equal(a.depth, b.depth) and np.array_equal(a.seg, b.seg)
 
 
-def test_height_map_computed_once_per_capture(worlds, monkeypatch):
-    rgbd = worlds[1].capture()
+@pytest.fixture
+def height_map_calls(monkeypatch):
+    """A list that gains an entry for every full-frame height map computed while the test runs."""
     calls = []
-    real = depth_mod.height_map
 
     def counting(*a, **k):
         calls.append(1)
-        return real(*a, **k)
+        return real_height_map(*a, **k)
 
     monkeypatch.setattr(depth_mod, "height_map", counting)
+    return calls
+
+
+def test_height_map_computed_once_per_capture(worlds, height_map_calls):
+    calls = height_map_calls
+    rgbd = worlds[1].capture()
     h1 = capture_height_map(rgbd, 0.0)
     h2 = capture_height_map(rgbd, 0.0)
     assert h1 is h2 and len(calls) == 1
     assert not h1.flags.writeable
-    ref = real(rgbd.depth, rgbd.K, rgbd.T_world_cam, 0.0)
+    ref = real_height_map(rgbd.depth, rgbd.K, rgbd.T_world_cam, 0.0)
     assert np.array_equal(h1, ref, equal_nan=True) and h1.dtype == ref.dtype
     capture_height_map(rgbd, 0.01)  # another table height: its own map
     assert len(calls) == 2
@@ -93,7 +100,7 @@ def test_height_map_computed_once_per_capture(worlds, monkeypatch):
     assert repr(rgbd).count("_cache") == 0
 
 
-def test_policies_share_one_height_map_per_attempt(worlds, monkeypatch):
+def test_policies_share_one_height_map_per_attempt(worlds, height_map_calls):
     """The refined network policy (crop centres, then the refinement in plan_from_output) and the heuristic
     compute the height map once per capture."""
     from grasp_sim.errors import NoGraspError
@@ -102,14 +109,7 @@ def test_policies_share_one_height_map_per_attempt(worlds, monkeypatch):
     from grasp_sim.policies.base import Observation
     from grasp_sim.policies.pipeline import plan_from_output
 
-    calls = []
-    real = depth_mod.height_map
-
-    def counting(*a, **k):
-        calls.append(1)
-        return real(*a, **k)
-
-    monkeypatch.setattr(depth_mod, "height_map", counting)
+    calls = height_map_calls
     world = worlds[1]
     gripper = GripperGeometry(stroke=0.085, pad_length=0.0375, pad_width=0.022)
     for name in ("network:fagdnet_long", "heuristic"):

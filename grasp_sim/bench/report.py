@@ -23,7 +23,6 @@ from __future__ import annotations
 import csv
 import json
 import os
-import warnings
 from collections import defaultdict
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -31,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from grasp_sim.bench.outcomes import FAILURE_REASONS
-from grasp_sim.bench.results import AttemptRecord, ResultsWarning
+from grasp_sim.bench.results import AttemptRecord, unique_records
 from grasp_sim.bench.stats import wilson_interval
 from grasp_sim.bench.verdict import (
     DEFAULT_MAX_ERROR_SHARE,
@@ -193,20 +192,7 @@ def _rate(num: int, den: int) -> float | None:
 
 
 def _unique(records: Iterable[AttemptRecord]) -> list[AttemptRecord]:
-    out: list[AttemptRecord] = []
-    seen: set[str] = set()
-    dup = 0
-    for r in records:
-        if r.key in seen:
-            dup += 1
-            continue
-        seen.add(r.key)
-        out.append(r)
-    if dup:
-        warnings.warn(
-            f"{dup} duplicate record(s) ignored, the first of each key kept", ResultsWarning, stacklevel=3
-        )
-    return out
+    return unique_records(records, warn=True, stacklevel=4)  # the warning points at the report function's caller
 
 
 def attempt_object(record: AttemptRecord) -> str:

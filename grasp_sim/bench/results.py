@@ -187,6 +187,27 @@ class AttemptRecord:
         return rec
 
 
+def unique_records(
+    records: Iterable[AttemptRecord], *, warn: bool = False, stacklevel: int = 2
+) -> list[AttemptRecord]:
+    """``records`` with the first record of each key kept, in order (a resumed file never holds two, but a list
+    put together by hand might); with ``warn``, a :class:`ResultsWarning` counts the ones dropped."""
+    out: list[AttemptRecord] = []
+    seen: set[str] = set()
+    dup = 0
+    for r in records:
+        if r.key in seen:
+            dup += 1
+            continue
+        seen.add(r.key)
+        out.append(r)
+    if warn and dup:
+        warnings.warn(
+            f"{dup} duplicate record(s) ignored, the first of each key kept", ResultsWarning, stacklevel=stacklevel
+        )
+    return out
+
+
 def strip_timings(record_dict: Mapping[str, Any]) -> dict[str, Any]:
     """A copy of a record dict without ``timings``: what two runs of one seeded command must agree on."""
     return {k: v for k, v in record_dict.items() if k != "timings"}

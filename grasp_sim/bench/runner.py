@@ -224,9 +224,22 @@ def policy_observation(world, rgbd, gripper, ground_truth: bool = False):
     )
 
 
-def execution_outcome(res) -> Outcome:
-    """The attempt's outcome from an :class:`~grasp_sim.grasping.execution.Executor` result."""
-    return Outcome.ok(res.placed) if res.lifted else Outcome.fail(res.reason or "empty_grasp", res.message)
+def execute_attempt(executor, grasp, timings: dict[str, float], where: str) -> tuple[Outcome, int | None, bool]:
+    """Execute ``grasp`` and score it: ``(outcome, index of the object lifted or aimed at, broken)``.
+
+    ``timings`` gains the execution's physics and IK seconds. ``broken`` is True when the simulation broke
+    (``unstable_sim``) or the execution raised — a bug of ours, not the policy's: recorded as ``unstable_sim``
+    with the traceback in the log — and the round (or episode) must end.
+    """
+    try:
+        res = executor.execute(grasp)
+    except Exception as e:
+        log.error("execution raised in %s:\n%s", where, traceback.format_exc())
+        return Outcome.fail("unstable_sim", f"execution raised {type(e).__name__}: {e}"), None, True
+    timings["physics"] += res.timings["physics"]
+    timings["ik"] += res.timings["ik"]
+    outcome = Outcome.ok(res.placed) if res.lifted else Outcome.fail(res.reason or "empty_grasp", res.message)
+    return outcome, res.object_index, res.reason == "unstable_sim"
 
 
 def plan_round(protocol: Protocol, world, rng: np.random.Generator, round_index: int):
@@ -325,23 +338,12 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
         timings["inference"] = time.perf_counter() - t0
         if planned is not None and planned.world.target_id >= 0:
             target_name = pool[planned.world.target_id]
-        res = None
         if outcome is None:
-            try:
-                res = executor.execute(planned.world)
-            except Exception as e:  # a bug of ours, not the policy's: recorded, the run goes on
-                log.error("execution raised in %s round %d:\n%s", pr.name, task.round, traceback.format_exc())
-                outcome = Outcome.fail("unstable_sim", f"execution raised {type(e).__name__}: {e}")
-                fails_in_row = pr.max_consecutive_failures
-        if res is not None:
-            timings["physics"] += res.timings["physics"]
-            timings["ik"] += res.timings["ik"]
-            if res.object_index is not None:
-                target_name = pool[res.object_index]
-            outcome = execution_outcome(res)
-            if res.lifted:
-                removed += 1
-            if res.reason == "unstable_sim":
+            outcome, obj, broken = execute_attempt(executor, planned.world, timings, f"{pr.name} round {task.round}")
+            if obj is not None:
+                target_name = pool[obj]
+            removed += outcome.success
+            if broken:
                 fails_in_row = pr.max_consecutive_failures  # a broken simulation ends the round
         if task.figure_dir and attempt == 0:
             _save_figure(task, rgbd, planned, outcome, target_name)

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from grasp_sim.bench.outcomes import ERROR_REASONS, FAILURE_REASONS
-from grasp_sim.bench.results import AttemptRecord
+from grasp_sim.bench.results import AttemptRecord, unique_records
 
 #: Default of ``--max-error-share``: a run with at least this share of error attempts does not pass.
 DEFAULT_MAX_ERROR_SHARE = 0.5
@@ -60,16 +60,6 @@ class ErrorShare:
         }
 
 
-def _unique(records: Iterable[AttemptRecord]) -> list[AttemptRecord]:
-    seen: set[str] = set()
-    out = []
-    for r in records:
-        if r.key not in seen:
-            seen.add(r.key)
-            out.append(r)
-    return out
-
-
 def check_max_share(max_share: float) -> float:
     if isinstance(max_share, bool) or not isinstance(max_share, (int, float)) or not 0.0 < max_share <= 1.0:
         raise ValueError(f"the maximum error share must be a fraction in (0, 1], got {max_share!r}")
@@ -79,7 +69,7 @@ def check_max_share(max_share: float) -> float:
 def error_share(records: Iterable[AttemptRecord], max_share: float = DEFAULT_MAX_ERROR_SHARE) -> ErrorShare:
     """Attempts that ended in one of :data:`ERROR_REASONS`, of all attempts (duplicates counted once)."""
     max_share = check_max_share(max_share)
-    recs = _unique(records)
+    recs = unique_records(records)
     by_reason = Counter(r.outcome.reason for r in recs if r.outcome.reason in ERROR_REASONS)
     return ErrorShare(
         errors=sum(by_reason.values()),
@@ -98,7 +88,7 @@ def top_messages(records: Iterable[AttemptRecord], k: int = 3) -> dict[str, list
     """The ``k`` most frequent messages of each failure reason that occurred, in :data:`FAILURE_REASONS` order
     (an attempt without a message counts as ``"(no message)"``)."""
     by: dict[str, Counter] = defaultdict(Counter)
-    for r in _unique(records):
+    for r in unique_records(records):
         if r.outcome.reason is not None:
             by[r.outcome.reason][_cut(r.outcome.message) or "(no message)"] += 1
     return {reason: by[reason].most_common(k) for reason in FAILURE_REASONS if reason in by}
@@ -108,7 +98,7 @@ def failed_attempt_rows(records: Iterable[AttemptRecord]) -> list[dict[str, Any]
     """One row per failed attempt (see :data:`FAILED_ATTEMPT_FIELDS`); the image grasp columns are empty when the
     attempt had none (the oracle plans in the world; ``no_grasp`` and errors have no grasp)."""
     rows = []
-    for r in sorted(_unique(records), key=lambda r: (r.protocol, r.round, r.attempt)):
+    for r in sorted(unique_records(records), key=lambda r: (r.protocol, r.round, r.attempt)):
         if r.outcome.reason is None:
             continue
         g = r.grasp or {}

@@ -83,7 +83,7 @@ import numpy as np
 from gymnasium import spaces
 
 from grasp_sim.bench.protocols import Protocol, load_protocol
-from grasp_sim.bench.runner import execution_outcome, policy_observation
+from grasp_sim.bench.runner import execute_attempt, policy_observation
 from grasp_sim.errors import ConfigurationError, WorkspaceError
 
 ACTION_TYPES = ("image", "world")
@@ -300,7 +300,6 @@ class GraspEnv(gym.Env):
 
     def step(self, action):
         """One grasp attempt (see the module docstring for actions, outcomes and the episode's end)."""
-        from grasp_sim.bench.outcomes import Outcome
 
         self._check_open()
         if self._over:
@@ -313,22 +312,12 @@ class GraspEnv(gym.Env):
         grasp, image, outcome = self._plan_grasp(action)
         timings["plan"] = time.perf_counter() - t0
         target_name = pool[grasp.target_id] if grasp is not None and grasp.target_id >= 0 else None
-        res = None
-        if outcome is None:
-            try:
-                res = self.executor.execute(grasp)
-            except Exception as e:  # as the benchmark: a bug of ours, recorded; it ends the episode
-                outcome = Outcome.fail("unstable_sim", f"execution raised {type(e).__name__}: {e}")
-                self._fails_in_row = pr.max_consecutive_failures
-        if res is not None:
-            timings["physics"] += res.timings["physics"]
-            timings["ik"] += res.timings["ik"]
-            if res.object_index is not None:
-                target_name = pool[res.object_index]
-            outcome = execution_outcome(res)
-            if res.lifted:
-                self._removed += 1
-            if res.reason == "unstable_sim":
+        if outcome is None:  # executed and scored exactly as the benchmark does
+            outcome, obj, broken = execute_attempt(self.executor, grasp, timings, f"{pr.name} episode")
+            if obj is not None:
+                target_name = pool[obj]
+            self._removed += outcome.success
+            if broken:
                 self._fails_in_row = pr.max_consecutive_failures
         assert outcome is not None
         self._fails_in_row = 0 if outcome.success else self._fails_in_row + 1
