@@ -573,7 +573,8 @@ def _check_records_match(path: Path, protocol: Protocol, policy: str, refine: bo
     if protos:
         diffs.append(("protocol", protos, protocol.name))
     mine = [r for r in recs if r.protocol == protocol.name]
-    policies = sorted({r.policy for r in mine if policy_key(r.policy) != policy_key(policy)})
+    key = policy_key(policy)  # a checkpoint's key hashes its weights: once per distinct policy string, not per record
+    policies = sorted(p for p in {r.policy for r in mine} if policy_key(p) != key)
     if policies:
         diffs.append(("policy", policies, policy))
     refines = sorted({r.refine for r in mine} - {refine})
