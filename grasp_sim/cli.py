@@ -489,6 +489,7 @@ def cmd_export_scene(args: argparse.Namespace) -> int:
         import cv2
 
         rgbd = world.capture()
+        assert rgbd.rgb is not None  # captured with colour
         cv2.imwrite(str(Path(args.out) / "overhead.png"), rgbd.rgb[..., ::-1])
     return 0
 
@@ -550,6 +551,7 @@ def cmd_scene_check(args: argparse.Namespace) -> int:
             tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(rot[8])))))  # the body z axis from vertical
             print(f"{i:5d}  {name:18s} {moved:9.1f} {turned:10.1f} {tilt:8.1f}")
         rgbd = world.capture()  # no rng: the noiseless depth
+        assert rgbd.rgb is not None  # captured with colour
         cv2.imwrite(str(out / "overhead_rgb.png"), rgbd.rgb[..., ::-1])
         depth_mm = np.clip(np.round(rgbd.depth * 1e3), 0, 65535).astype(np.uint16)
         cv2.imwrite(str(out / "overhead_depth.png"), depth_mm)  # 16-bit, mm, 0 = no reading

@@ -141,3 +141,48 @@ def test_workspace_mask_cached_and_equal(worlds):
     for i in range(20):  # bounded
         workspace_mask(rgbd.depth, rgbd.K, rgbd.T_world_cam, ws, 0.0, margin=0.001 * i)
     assert len(depth_mod._WS_MASKS) <= depth_mod._WS_MASKS_MAX
+
+
+def test_capture_without_colour_has_the_same_depth_and_segmentation(worlds):
+    """A depth-only policy's capture skips the colour pass: depth (with the same noise draw) and segmentation are
+    the arrays of the full capture, and ``rgb`` is None."""
+    for world in worlds:
+        full = world.capture(np.random.default_rng(5))
+        lean = world.capture(np.random.default_rng(5), rgb=False)
+        assert full.rgb is not None and full.rgb.shape == (*full.depth.shape, 3)
+        assert lean.rgb is None
+        assert np.array_equal(full.depth, lean.depth)
+        assert np.array_equal(full.seg, lean.seg)
+
+
+def test_policies_declare_what_they_read():
+    from grasp_sim.networks import get_network
+    from grasp_sim.policies import make_policy
+    from grasp_sim.policies.base import Policy
+    from grasp_sim.policies.network import NetworkPolicy
+
+    assert Policy.modalities == ("rgb", "depth")  # a user's policy that declares nothing gets colour
+    assert make_policy("heuristic").modalities == ("depth",)
+    for name, want in (("ggcnn2", ("depth",)), ("grconvnet3", ("rgb", "depth"))):
+        module, spec = get_network(name)
+        assert NetworkPolicy(module, spec, trained=False).modalities == want, name
+
+
+def test_unstable_reports_nan_and_warnings(worlds):
+    import mujoco
+
+    world = worlds[0]
+    assert world.unstable() is None
+    d = world.data
+    saved_q, saved_n = d.qvel.copy(), d.warning.number.copy()
+    try:
+        d.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)].number = 3
+        assert world.unstable() == "MuJoCo warning mjWARN_BADQACC x3"
+        d.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)].number = 0
+        d.qvel[0] = np.nan
+        assert world.unstable() == "NaN in the state"
+    finally:
+        d.qvel[:] = saved_q
+        for i, n in enumerate(saved_n):
+            d.warning[i].number = int(n)
+    assert world.unstable() is None

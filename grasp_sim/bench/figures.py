@@ -91,7 +91,7 @@ def _map_extent(maps: GraspMaps) -> tuple[float, float, float, float]:
 
 def save_attempt_figure(
     path: str | os.PathLike[str],
-    rgb: NDArray[Any],
+    rgb: NDArray[Any] | None,
     depth: NDArray[Any] | None,
     maps: GraspMaps | None,
     grasp: ImageGrasp | None,
@@ -100,21 +100,28 @@ def save_attempt_figure(
 ) -> Path:
     """One attempt as a PNG: RGB with the grasp drawn, depth (m), and quality / angle (°) / width (px) maps.
 
-    rgb: (H, W, 3) uint8 or float in [0, 1]. depth: (H, W) metres, 0 = invalid (or None to leave it out).
+    rgb: (H, W, 3) uint8 or float in [0, 1], or None to leave it out (a capture without colour: the grasp is
+    drawn on the depth panel, as on every panel). depth: (H, W) metres, 0 = invalid (or None to leave it out).
     maps: the policy's maps (None to leave them out). grasp: the chosen grasp (None if there was none).
     Angles are shown in degrees and widths in full-image pixels (map width × crop scale).
     """
     panels: list[str] = (
-        ["rgb"]
+        (["rgb"] if rgb is not None else [])
         + (["depth"] if depth is not None else [])
         + (["quality", "angle", "width"] if maps is not None else [])
     )
-    fig = Figure(figsize=(4.0 * len(panels), 3.6), dpi=80, layout="constrained")
-    axes = fig.subplots(1, len(panels), squeeze=False)[0]
+    # Fixed margins, not layout="constrained": the constrained solver was half of a figure's 0.55 s (these figures
+    # are drawn inside the workers, on the attempts' time).
+    fig = Figure(figsize=(4.0 * len(panels), 3.6), dpi=80)
+    n = len(panels)
+    fig.subplots_adjust(left=0.22 / n, right=1.0 - 0.12 / n, bottom=0.13, top=0.86, wspace=0.5)
+    axes = fig.subplots(1, n, squeeze=False)[0]
     if title:
         fig.suptitle(title)
-    rgb = np.asarray(rgb)
-    height, width = rgb.shape[:2]
+    base = rgb if rgb is not None else depth
+    if base is None:
+        raise ValueError("save_attempt_figure needs an RGB or a depth image")
+    height, width = np.shape(base)[:2]
     for ax, name in zip(axes, panels, strict=True):
         ax.set_xlabel("u (px)")
         ax.set_ylabel("v (px)")
@@ -144,7 +151,7 @@ def save_attempt_figure(
                 vmax=float(valid.max()) if valid.size else None,
             )
             fig.colorbar(im, ax=ax, label="depth (m)", shrink=0.8)
-            ax.set_title("depth")
+            ax.set_title("depth" if rgb is not None else "depth + grasp (no colour rendered)")
         else:
             assert maps is not None
             extent = _map_extent(maps)

@@ -282,6 +282,7 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
         "appearance": pr.appearance.to_dict(),
     }
     max_attempts = 1 if pr.scene == "single" else pr.max_attempts
+    wants_rgb = "rgb" in getattr(policy, "modalities", ("rgb", "depth"))
     video = VideoWriter(world, task.video_path) if task.video_path else None
     executor.frame_callback = video.frame if video else None
     records: list[dict[str, Any]] = []
@@ -298,7 +299,9 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
         planned = None
         target_name = None
         t0 = time.perf_counter()
-        rgbd = world.capture(rng)
+        # colour only when the policy reads it or this attempt's figure shows it (failure figures of a depth-only
+        # policy show what it saw: depth and maps)
+        rgbd = world.capture(rng, rgb=wants_rgb or bool(task.figure_dir and attempt == 0))
         timings["render"] = time.perf_counter() - t0
         obs = policy_observation(world, rgbd, st["gripper"], ground_truth=policy.uses_ground_truth)
         outcome: Outcome | None = None
@@ -719,23 +722,37 @@ def run_protocol(
         raise OutputExistsError(f"{path} exists: pass --resume to continue it, or choose another --out")
     policy, blob = policy_source(policy, policy_kwargs)
     kw = tuple(sorted((policy_kwargs or {}).items()))
-    pol = build_policy(policy, dict(kw), blob)  # a ConfigurationError when it cannot be built
-    if getattr(pol, "trained", True) is False:
-        log.warning(
-            "policy %s has untrained (random initial) weights: its success measures the plumbing, not a network; "
-            "pass a checkpoint (network:path/to/weights.pt)",
-            policy,
+    pool = None
+    if backend == "process" and workers > 1:
+        # The pool starts first and its workers do the start-up (imports, model, renderer, the policy) while
+        # the check runs in one of them: the driver builds nothing, and the check's world is the worker's.
+        pool, identity, trained = _start_pool_with_check(
+            protocol, policy, kw, blob, workers, refine=refine, attempt_timeout=attempt_timeout, check=check
         )
-    identity = run_identity(
-        protocol, policy, pol, refine=refine, workers=workers, backend=backend, attempt_timeout=attempt_timeout
-    )
-    if has_results:
-        check_resume(out_dir, identity)
-        _check_records_match(path, protocol, policy, refine)
-    if check:
-        preflight(protocol, policy, kw, attempt_timeout, prebuilt=pol)
-    if not (workers == 1 and backend == "process"):
-        release_worker_state()  # the workers build their own (in this process the world is kept for the rounds)
+    else:
+        pol = build_policy(policy, dict(kw), blob)  # a ConfigurationError when it cannot be built
+        trained = getattr(pol, "trained", True) is not False
+        identity = run_identity(
+            protocol, policy, pol, refine=refine, workers=workers, backend=backend, attempt_timeout=attempt_timeout
+        )
+    try:
+        if not trained:
+            log.warning(
+                "policy %s has untrained (random initial) weights: its success measures the plumbing, not a "
+                "network; pass a checkpoint (network:path/to/weights.pt)",
+                policy,
+            )
+        if has_results:
+            check_resume(out_dir, identity)
+            _check_records_match(path, protocol, policy, refine)
+        if check and pool is None:
+            preflight(protocol, policy, kw, attempt_timeout, prebuilt=pol)
+        if backend == "ray":
+            release_worker_state()  # the actors build their own (in this process the world is kept for the rounds)
+    except BaseException:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+        raise
     import uuid
 
     run_id = uuid.uuid4().hex  # the rounds' policy is a fresh one: the check's call leaves no state behind
@@ -784,9 +801,12 @@ def run_protocol(
                 for t in tasks:
                     sink(run_round(t))
             else:
-                _run_pool(tasks, workers, sink)
+                _run_pool(tasks, workers, sink, first=pool)
+                pool = None
     finally:
         bar.close()
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
     if fail_dir:
         prune_failure_figures(Path(fail_dir))
     records = [r for r in scan_results(path).records if r.protocol == protocol.name]
@@ -797,8 +817,85 @@ def _round_order(protocol: Protocol) -> list[int]:
     return list(range(protocol.n_rounds))
 
 
-def _run_pool(tasks: list[RoundTask], workers: int, sink) -> None:
-    """Distribute rounds over spawned worker processes, at most ``workers`` in flight.
+def _new_pool(workers: int) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_worker_init)
+
+
+def _pool_check(
+    protocol: Protocol, policy: str, kw: tuple, blob: bytes | None, identity_kw: dict[str, Any], check: bool
+) -> tuple[dict[str, Any], bool]:
+    """In a pool worker: build the policy, compute the run's identity, and run :func:`preflight` (unless
+    ``check`` is False). Returns ``(identity, trained)``; configuration errors propagate to the driver."""
+    from grasp_sim.bench.identity import run_identity
+
+    pol = build_policy(policy, dict(kw), blob)
+    identity = run_identity(protocol, policy, pol, **identity_kw)
+    if check:
+        preflight(protocol, policy, kw, identity_kw["attempt_timeout"], prebuilt=pol)
+    return identity, getattr(pol, "trained", True) is not False
+
+
+def _pool_warm(protocol: Protocol, policy: str, kw: tuple, blob: bytes | None) -> None:
+    """In a pool worker: build this process's world and a policy before the first round (start-up overlapped with
+    the check). A failure here is left to the check, which reports it, and to the rounds, which meet it again."""
+    try:
+        _worker_state(protocol, policy, kw, "warm-up", blob=blob)
+    except Exception:
+        pass
+
+
+def _start_pool_with_check(
+    protocol: Protocol,
+    policy: str,
+    kw: tuple,
+    blob: bytes | None,
+    workers: int,
+    *,
+    refine: bool,
+    attempt_timeout: float | None,
+    check: bool,
+) -> tuple[ProcessPoolExecutor, dict[str, Any], bool]:
+    """Start the worker pool, run the check in one worker while the others warm up, and return
+    ``(pool, identity, trained)``. On any error the pool is shut down and the error raised here, before any
+    round: an unknown name as :class:`~grasp_sim.errors.UnknownNameError` (a name this process knows but the
+    workers do not — registered at run time, e.g. in a notebook — as the :class:`ConfigurationError` that explains
+    spawn)."""
+    from grasp_sim.errors import ConfigurationError, UnknownNameError
+
+    identity_kw = dict(refine=refine, workers=workers, backend="process", attempt_timeout=attempt_timeout)
+    pool = _new_pool(workers)
+    try:
+        fut = pool.submit(_pool_check, protocol, policy, kw, blob, identity_kw, check)
+        for _ in range(workers - 1):
+            pool.submit(_pool_warm, protocol, policy, kw, blob)
+        try:
+            identity, trained = fut.result()
+        except UnknownNameError as e:
+            pol = build_policy(policy, dict(kw), blob)  # unknown here too: raises the error with the valid names
+            if check:  # known only here: its own faults first (as they would show with one worker)
+                try:
+                    preflight(protocol, policy, kw, attempt_timeout, prebuilt=pol)
+                finally:
+                    release_worker_state()
+            raise ConfigurationError(
+                f"{e} — in a worker process: workers are started with spawn and import only modules, so a policy "
+                "registered at run time in the driver (a notebook, a script's __main__) is unknown there; "
+                "register it in an importable module or name it as package.module:factory"
+            ) from e
+        except BrokenProcessPool as e:
+            raise ConfigurationError(
+                f"policy {policy!r}: the worker process died while building the policy or running the check "
+                f"before any round ({e})"
+            ) from e
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    return pool, identity, trained
+
+
+def _run_pool(tasks: list[RoundTask], workers: int, sink, first: ProcessPoolExecutor | None = None) -> None:
+    """Distribute rounds over spawned worker processes, at most ``workers`` in flight (``first``: an already
+    started pool to use first, which this shuts down).
 
     When a worker dies, every round that was in flight is a suspect: each is re-run alone in a fresh one-worker
     pool; one that kills its worker again is recorded as ``worker_crash`` (it ran twice), the others' results are
@@ -808,9 +905,12 @@ def _run_pool(tasks: list[RoundTask], workers: int, sink) -> None:
 
     ctx = get_context("spawn")
     queue = sorted(tasks, key=lambda t: t.round)
+    if not queue and first is not None:
+        first.shutdown(wait=True)
     while queue:
         suspects: list[RoundTask] = []
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init) as ex:
+        ex0, first = (first or _new_pool(workers)), None
+        with ex0 as ex:
             running: dict = {}
             broken = False
             while (queue or running) and not broken:

@@ -5,8 +5,16 @@ from __future__ import annotations
 import math
 import operator
 from collections.abc import Mapping
+from functools import cache
 
-from scipy import stats as _st
+
+@cache
+def _scipy_stats():
+    """``scipy.stats``, imported on first use: it costs ~0.7 s, and every process that imports grasp_sim (each
+    benchmark worker among them) imported it at start-up without ever computing an interval."""
+    from scipy import stats
+
+    return stats
 
 
 def _check_counts(successes: int, n: int, what: str = "") -> None:
@@ -33,7 +41,7 @@ def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[f
         raise ValueError(f"confidence must be in (0, 1), got {confidence}")
     if n == 0:
         return 0.0, 1.0
-    z = float(_st.norm.ppf(0.5 + confidence / 2.0))
+    z = float(_scipy_stats().norm.ppf(0.5 + confidence / 2.0))
     p = successes / n
     z2n = z * z / n
     denom = 1.0 + z2n
@@ -61,7 +69,7 @@ def two_proportion_test(s1: int, n1: int, s2: int, n2: int) -> float:
     if var <= 0.0:
         return 1.0
     z = (s1 / n1 - s2 / n2) / math.sqrt(var)
-    return float(_st.norm.sf(z))
+    return float(_scipy_stats().norm.sf(z))
 
 
 def mcnemar_exact(b: int, c: int, *, one_sided: bool = False) -> float:
@@ -78,8 +86,8 @@ def mcnemar_exact(b: int, c: int, *, one_sided: bool = False) -> float:
     if n == 0:
         return 1.0
     if one_sided:
-        return float(_st.binom.sf(b - 1, n, 0.5))
-    return float(min(1.0, 2.0 * _st.binom.cdf(min(b, c), n, 0.5)))
+        return float(_scipy_stats().binom.sf(b - 1, n, 0.5))
+    return float(min(1.0, 2.0 * _scipy_stats().binom.cdf(min(b, c), n, 0.5)))
 
 
 def paired_counts(first: Mapping[str, bool], second: Mapping[str, bool]) -> tuple[int, int, int]:

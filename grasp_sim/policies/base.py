@@ -45,6 +45,10 @@ class Policy(ABC):
     #: A peak whose (smoothed) quality is not above this is no grasp: the attempt is ``no_grasp`` (which ends a
     #: round) instead of a grasp at a pixel the policy itself rates as hopeless.
     min_quality: float = 0.0
+    #: The image channels ``predict`` reads: ``"rgb"`` and/or ``"depth"``. The benchmark renders colour only for
+    #: policies that list ``"rgb"`` (depth and segmentation are always rendered: selection and deprojection use
+    #: them); without it ``obs.rgbd.rgb`` is None. The default reads both.
+    modalities: tuple[str, ...] = ("rgb", "depth")
 
     @abstractmethod
     def predict(self, obs: Observation) -> GraspMaps | list[WorldGrasp]:

@@ -56,6 +56,7 @@ def _run(
 
 class HeuristicPolicy(Policy):
     name = "heuristic"
+    modalities = ("depth",)
 
     def __init__(
         self,

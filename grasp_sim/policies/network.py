@@ -98,6 +98,8 @@ class NetworkPolicy(Policy):
         else:
             self.min_quality_source = "default"  # the class attribute
         self.name = f"network:{spec.name}"
+        # colour only for networks that see it: a depth network's captures skip the colour pass
+        self.modalities = ("depth",) if spec.modality == "depth" else ("rgb", "depth")
         self._torch = torch
 
     @classmethod
@@ -193,7 +195,7 @@ class NetworkPolicy(Policy):
         for cu, cv_ in self.crop_centres(obs):
             u0, v0 = int(round(cu + 0.5 - size / 2)), int(round(cv_ + 0.5 - size / 2))
             d = _crop(rgbd.depth, u0, v0, size)
-            c = _crop(rgbd.rgb, u0, v0, size)
+            c = _crop(rgbd.rgb, u0, v0, size) if rgbd.rgb is not None else None
             x = preprocess(d, c, self.spec)
             with self._torch.inference_mode():
                 out = self.module(x)

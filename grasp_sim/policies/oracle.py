@@ -64,6 +64,7 @@ def gripper_geometry(gripper: str) -> GripperGeometry:
 class OraclePolicy(Policy):
     name = "oracle"
     uses_ground_truth = True
+    modalities = ("depth",)
 
     def __init__(
         self,

@@ -210,7 +210,9 @@ def add_camera(spec: mujoco.MjSpec, name: str, preset: CameraPreset, pose: Camer
 class RGBD:
     """One capture.
 
-    * ``rgb`` (H, W, 3) uint8.
+    * ``rgb`` (H, W, 3) uint8, or None for a capture taken without colour (``Camera.capture(..., rgb=False)``:
+      the benchmark's captures for policies whose :attr:`~grasp_sim.policies.base.Policy.modalities` leave out
+      ``"rgb"``).
     * ``depth`` (H, W) float32, planar z-depth in metres; 0 = invalid (nothing hit, or outside the sensor
       range).
     * ``seg`` (H, W) int32, the label of the geom seen at each pixel (object index >= 0; -1 otherwise).
@@ -221,7 +223,7 @@ class RGBD:
     not shown) and shared by every consumer; ``dataclasses.replace`` gives a capture with an empty cache.
     """
 
-    rgb: np.ndarray
+    rgb: np.ndarray | None
     depth: np.ndarray
     seg: np.ndarray
     K: np.ndarray
@@ -374,21 +376,22 @@ class Camera:
             )
         return T_world_cv_from_mjcam(data.cam_xpos[self._cam_id], xmat)
 
-    def capture(self, data: mujoco.MjData, rng: np.random.Generator | None = None) -> RGBD:
+    def capture(self, data: mujoco.MjData, rng: np.random.Generator | None = None, rgb: bool = True) -> RGBD:
         """Render RGB, depth and segmentation of the current state of ``data`` (``mj_forward`` must have run).
 
         The scene is built once (one ``update_scene``) and rendered twice: colour, then segment ids and depth
         together (``mujoco.Renderer`` renders depth and segmentation with the same flags, segment colouring on,
         so one pass and one read-back of both buffers gives exactly what its two separate passes give; see
-        :meth:`_render_depth_and_ids`). Depth noise is applied when the camera has a noise model and ``rng`` is
-        given.
+        :meth:`_render_depth_and_ids`). With ``rgb=False`` the colour pass is skipped (``RGBD.rgb`` is None) and
+        depth and segmentation are the same arrays. Depth noise is applied when the camera has a noise model and
+        ``rng`` is given.
         """
         r = self._renderer
         if r is None:
             raise RuntimeError("Camera.capture called after close()")
         T = self.T_world_cam(data)
         r.update_scene(data, camera=self._cam_id, scene_option=self._scene_option)
-        rgb = r.render()
+        colour = r.render() if rgb else None
         both = self._render_depth_and_ids(r) if self._one_pass_depth_ids else None
         if both is not None:
             depth, ids = both
@@ -410,7 +413,7 @@ class Camera:
         is_geom = ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
         seg = np.where(is_geom, self._labels[ids[..., 0]], np.int32(-1)).astype(np.int32, copy=False)
         return RGBD(
-            rgb=rgb, depth=depth.astype(np.float32, copy=False), seg=seg, K=self._K.copy(), T_world_cam=T
+            rgb=colour, depth=depth.astype(np.float32, copy=False), seg=seg, K=self._K.copy(), T_world_cam=T
         )
 
     #: Render depth and segment ids in one pass (:meth:`_render_depth_and_ids`); False: one pass each.

@@ -138,11 +138,12 @@ class World:
     def unstable(self) -> str | None:
         """A reason string when the simulation has gone bad (NaN state or any MuJoCo warning), else None."""
         d = self.data
-        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
             return "NaN in the state"
-        for i, w in enumerate(d.warning):
-            if w.number > 0:
-                return f"MuJoCo warning {mujoco.mjtWarning(i).name} x{w.number}"
+        counts = d.warning.number  # one array read (iterating the warning structs cost ~0.2 ms per call)
+        if counts.any():
+            i = int(np.flatnonzero(counts)[0])
+            return f"MuJoCo warning {mujoco.mjtWarning(i).name} x{int(counts[i])}"
         return None
 
     def settle(
@@ -171,5 +172,6 @@ class World:
             self.remove_object(i)
         return SettleInfo(time=t, settled=settled, off_table=off)
 
-    def capture(self, rng: np.random.Generator | None = None) -> RGBD:
-        return self.camera.capture(self.data, rng)
+    def capture(self, rng: np.random.Generator | None = None, rgb: bool = True) -> RGBD:
+        """RGB-D and segmentation of the current state (``rgb=False``: no colour pass, ``RGBD.rgb`` is None)."""
+        return self.camera.capture(self.data, rng, rgb=rgb)
