@@ -135,7 +135,11 @@ def _entry_summary(entry: SuiteEntry, records: Iterable[AttemptRecord], criterio
         if r.key in seen:
             continue
         seen.add(r.key)
-        ok = int(r.outcome.placed if criterion == "placed" else r.outcome.lifted)
+        if criterion == "placed" and r.outcome.placed is None:
+            from grasp_sim.bench.report import PlacedNotMeasuredError
+
+            raise PlacedNotMeasuredError(r.protocol)
+        ok = int(bool(r.outcome.placed) if criterion == "placed" else r.outcome.lifted)
         c = counts[attempt_object(r)]
         c[0] += ok
         c[1] += 1

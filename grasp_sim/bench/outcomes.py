@@ -58,21 +58,22 @@ class Outcome:
     """What happened in one attempt.
 
     lifted: lifted >= 10 cm and held for 1 s (the grasp success criterion).
-    placed: released inside the place bin (implies ``lifted``).
+    placed: released inside the place bin (implies ``lifted``); None: not measured (a ``place = false``
+    protocol: lifted-only scoring, no carry to the bin).
     reason: ``None`` iff ``lifted``; otherwise one of :data:`FAILURE_REASONS`.
     message: free text for humans (e.g. the policy's exception message); empty by default.
     """
 
     lifted: bool
-    placed: bool
+    placed: bool | None
     reason: str | None
     message: str = ""
 
     def __post_init__(self) -> None:
-        for name in ("lifted", "placed"):
-            value = getattr(self, name)
-            if not isinstance(value, bool):
-                raise TypeError(f"Outcome.{name} must be a bool, got {value!r}")
+        if not isinstance(self.lifted, bool):
+            raise TypeError(f"Outcome.lifted must be a bool, got {self.lifted!r}")
+        if not (self.placed is None or isinstance(self.placed, bool)):
+            raise TypeError(f"Outcome.placed must be a bool or None (not measured), got {self.placed!r}")
         if not isinstance(self.message, str):
             raise TypeError(f"Outcome.message must be a str, got {self.message!r}")
         if self.reason is not None and self.reason not in FAILURE_REASONS:
@@ -97,8 +98,9 @@ class Outcome:
         return self.lifted
 
     @classmethod
-    def ok(cls, placed: bool) -> Outcome:
-        """A successful grasp; ``placed`` says whether the object was also released inside the bin."""
+    def ok(cls, placed: bool | None) -> Outcome:
+        """A successful grasp; ``placed`` says whether the object was also released inside the bin (None: not
+        measured)."""
         return cls(lifted=True, placed=placed, reason=None)
 
     @classmethod

@@ -18,6 +18,7 @@ published numbers of the paper it reproduces (for side-by-side tables). Keys::
     max_consecutive_failures = 2     # a round ends after this many failures in a row (VGN uses 2)
     seed = 0
     grip_force = 60.0                # N, optional
+    place = true                     # false: lifted-only scoring (VGN's), no carry to the bin; placed = null
     [scene_params]                   # passed to the scene generator (k, k_min, k_max, gap, region)
     [appearance]                     # table, lighting, seed
     [published]                      # source = "...", and entries {successes, attempts} or {rate}
@@ -76,6 +77,10 @@ class Protocol:
     published: dict[str, Any] = field(default_factory=dict)
     scene_file: Path | None = None
     path: Path | None = None
+    #: False: lifted-only scoring (as VGN scores): after the hold the object is removed and the arm returns to park
+    #: without the carry to the bin (see :class:`~grasp_sim.grasping.execution.ExecutionConfig`); ``placed`` is
+    #: recorded as null (not measured).
+    place: bool = True
 
     def scene_config(self) -> SceneConfig:
         return SceneConfig(
@@ -121,6 +126,8 @@ class Protocol:
             "grip_force": self.grip_force,
             "scene_params": dict(self.scene_params),
             "appearance": self.appearance.to_dict(),
+            # only when off, so every placing protocol keeps the content hash (protocol_sha256) it had before
+            **({"place": False} if not self.place else {}),
         }
 
 
@@ -136,7 +143,7 @@ MAX_COUNT = 1_000_000
 MAX_SEED = 2**63 - 1
 _STR_KEYS = ("name", "description", "arm", "gripper", "camera", "noise", "object_set", "scene_file")
 _TABLE_KEYS = ("scene_params", "appearance", "published")
-_KNOWN = {"objects", "scene", "grip_force", *_STR_KEYS, *_TABLE_KEYS, *_INT_KEYS}
+_KNOWN = {"objects", "scene", "grip_force", "place", *_STR_KEYS, *_TABLE_KEYS, *_INT_KEYS}
 _PUBLISHED_META = ("source", "criterion")
 _PUBLISHED_ENTRY = ("successes", "attempts", "rate", "source", "criterion", "object", "protocol", "scene")
 
@@ -230,6 +237,9 @@ def parse_protocol(data: dict[str, Any], path: Path | None = None) -> Protocol:
         raise fail("objects", "the object list is empty")
 
     appearance = _parse_appearance(data.get("appearance", {}), fail)
+    place = data.get("place", True)
+    if not isinstance(place, bool):
+        raise fail("place", f"must be true or false, got {place!r}")
     grip_force = data.get("grip_force")
     if grip_force is not None:
         lo, hi = grip.force_range
@@ -277,6 +287,7 @@ def parse_protocol(data: dict[str, Any], path: Path | None = None) -> Protocol:
         published=published,
         scene_file=scene_file,
         path=path,
+        place=place,
     )
 
 

@@ -42,6 +42,7 @@ from grasp_sim.bench.verdict import (
     message_lines,
     top_messages,
 )
+from grasp_sim.errors import ConfigurationError
 
 #: Confidence level of every interval in the report.
 CONFIDENCE = 0.95
@@ -82,7 +83,7 @@ class SceneRow:
     attempts: int
     successes: int
     grasp_rate: float | None
-    placed: int
+    placed: int | None  # None: not measured (a place = false protocol)
     place_rate: float | None
     objects_presented: int
     objects_removed: int
@@ -184,7 +185,21 @@ def _check_criterion(criterion: str) -> None:
 
 
 def _ok(record: AttemptRecord, criterion: str) -> bool:
-    return record.outcome.placed if criterion == "placed" else record.outcome.lifted
+    if criterion == "placed":
+        if record.outcome.placed is None:
+            raise PlacedNotMeasuredError(record.protocol)
+        return record.outcome.placed
+    return record.outcome.lifted
+
+
+class PlacedNotMeasuredError(ConfigurationError):
+    """The ``placed`` criterion was asked of records from a ``place = false`` protocol (placed is null)."""
+
+    def __init__(self, protocol: str):
+        super().__init__(
+            f"criterion 'placed' asked of {protocol!r}, whose attempts do not place (place = false: placed is not "
+            "measured); use the 'lifted' criterion"
+        )
 
 
 def _rate(num: int, den: int) -> float | None:
@@ -255,7 +270,7 @@ def per_scene_table(
             removed += max(r.objects_removed for r in round_recs)
             cleared += max(r.objects_removed for r in round_recs) >= last.objects_presented
         s = sum(_ok(r, criterion) for r in recs)
-        placed = sum(r.outcome.placed for r in recs)
+        placed = None if any(r.outcome.placed is None for r in recs) else sum(bool(r.outcome.placed) for r in recs)
         failures = {reason: 0 for reason in FAILURE_REASONS}
         for r in recs:
             if r.outcome.reason is not None:
@@ -267,7 +282,7 @@ def per_scene_table(
                 successes=s,
                 grasp_rate=_rate(s, len(recs)),
                 placed=placed,
-                place_rate=_rate(placed, len(recs)),
+                place_rate=None if placed is None else _rate(placed, len(recs)),
                 objects_presented=presented,
                 objects_removed=removed,
                 declutter_rate=_rate(removed, presented),

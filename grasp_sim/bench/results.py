@@ -13,7 +13,8 @@ Record schema (one object per line, UTF-8, keys in this order; :class:`AttemptRe
                 "appearance": {...}},
       "object": str | null,                     # the target object (null: the grasp hit no object)
       "grasp": {...} | null,                    # the chosen grasp (image and/or world); null if none
-      "outcome": {"lifted": bool, "placed": bool, "reason": str | null, "message": str},
+      "outcome": {"lifted": bool, "placed": bool | null, "reason": str | null, "message": str},
+                                                # (placed null: not measured, a place = false protocol)
       "objects_presented": int,                 # objects on the table at the start of this round
       "objects_removed": int,                   # removed so far in this round, after this attempt
       "round_done": bool,                       # this attempt ended its round

@@ -9,6 +9,7 @@ each with one compiled model, one renderer, one IK solver, reused for every roun
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import os
@@ -263,6 +264,8 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
     pr = task.protocol
     st = _worker_state(pr, task.policy, task.policy_kwargs, task.run_id, blob=task.policy_blob)
     world, executor, policy = st["world"], st["executor"], st["policy"]
+    if executor.cfg.place != pr.place:  # the world (and its executor) is shared by protocols with one scene config
+        executor.cfg = dataclasses.replace(executor.cfg, place=pr.place)
     rng = np.random.default_rng(task.seed)
     pool = world.sm.object_names
     t_round = time.perf_counter()
@@ -368,6 +371,8 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
         total = time.perf_counter() - t_att + (overhead if attempt == 0 else 0.0)
         timings["bookkeeping"] = max(0.0, total - sum(timings.values()))
         timings["total"] = total
+        if not pr.place:  # lifted-only scoring: placed is not measured, for failures as for successes
+            outcome = dataclasses.replace(outcome, placed=None)
         rec = AttemptRecord(
             protocol=pr.name,
             policy=task.policy,

@@ -6,6 +6,13 @@ pre-grasp pose ``pregrasp_height`` above the grasp, opening the gripper to the g
 straight-line descent → close under the gripper's force limit → straight-line lift of ``lift_height`` → hold
 ``hold_time`` → joint move back above the bin → open → score.
 
+With ``place=False`` (a protocol's ``place = false``: lifted-only scoring, as VGN scores) the attempt ends after
+the hold: the object is taken out of the scene, and the arm is set back to its park pose instead of simulating the
+joint move there, when that move provably touches nothing — every arm and gripper geom's bounding box stays
+``PARK_CLEARANCE`` away from every object and bin geom's box at each step of the move
+(:meth:`Executor.path_clearance`);
+otherwise the move is simulated. ``placed`` is then None (not measured).
+
 Outcome rules (one per attempt):
 
 * ``lifted``: exactly one object rose ≥ ``success_height`` (10 cm) above where it was, and was still that high after
@@ -53,16 +60,24 @@ class ExecutionConfig:
     empty_gap: float = 0.002  # pads closer than this after closing hold nothing
     velocity_scale: float = 1.0  # fraction of the datasheet joint speed used
     acceleration_scale: float = 1.0
+    place: bool = True  # False: lifted-only, no carry to the bin (see the module docstring)
+
+
+#: m: the least vertical gap between the robot and anything on the table along a return to park that is not
+#: simulated (``place=False``).
+PARK_CLEARANCE = 0.05
 
 
 @dataclass
 class ExecutionResult:
     lifted: bool = False
-    placed: bool = False
+    placed: bool | None = False  # None: not measured (place=False)
     reason: str | None = None
     message: str = ""
     object_index: int | None = None  # the lifted object, or the target when nothing came up
     slip: float | None = None  # m: how far the held object moved relative to the TCP during the hold
+    #: place=False: whether the return to park was simulated (False: set, as it provably touched nothing)
+    return_simulated: bool | None = None
     timings: dict[str, float] = field(default_factory=lambda: {"physics": 0.0, "ik": 0.0})
 
 
@@ -90,6 +105,15 @@ class Executor:
         self.stroke = float(world.model.actuator_ctrlrange[sm.gripper_actuator, 1])
         self._gripper_set = set(int(g) for g in sm.gripper_geoms)
         self._stop_geoms = {int(sm.table_geom), *(int(g) for g in sm.bin_geoms)}
+        m = world.model
+        first = int(m.jnt_bodyid[m.actuator_trnid[sm.arm_actuators[0], 0]])  # the body the base joint turns
+        moving = {first}
+        for b in range(first + 1, m.nbody):  # MuJoCo numbers a body after its parent
+            if int(m.body_parentid[b]) in moving:
+                moving.add(b)
+        #: every geom the arm's joints move (links and gripper; not the fixed base), for path_clearance
+        self._robot_geoms = np.flatnonzero(np.isin(m.geom_bodyid, sorted(moving)))
+        self._scratch = mujoco.MjData(m)
         self._geom_obj = sm.geom_labels
         # Position servos trail a moving reference by (kv/kp) * qdot: feed it forward.
         m = world.model
@@ -282,6 +306,11 @@ class Executor:
                 "slipped", f"{sm.object_names[obj]} slipped out during the {cfg.hold_time:.1f} s hold"
             )
         res.lifted = True
+        if not cfg.place:
+            res.placed = None
+            w.remove_object(obj)
+            self._return_to_park(res)
+            return
         # carry to the bin (the park pose is above it) and release
         self._run(joint_trajectory(self._arm_q(), q_park, self.vmax, self.amax, self.dt), res)
         w.data.ctrl[sm.gripper_actuator] = self.stroke
@@ -291,6 +320,52 @@ class Executor:
         if not res.placed:
             res.message = f"released outside the bin at {np.round(w.object_pos(obj), 3).tolist()}"
         w.remove_object(obj)
+
+    def _world_boxes(self, d: mujoco.MjData, geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World-axis bounding boxes ``(lo, hi)``, each (n, 3), of geoms: their local AABBs turned into the world."""
+        aabb = self.world.model.geom_aabb[geoms]  # (n, 6): centre and half-sizes in the geom frame
+        R = d.geom_xmat[geoms].reshape(-1, 3, 3)
+        centre = d.geom_xpos[geoms] + np.einsum("nij,nj->ni", R, aabb[:, :3])
+        half = np.einsum("nij,nj->ni", np.abs(R), aabb[:, 3:])
+        return centre - half, centre + half
+
+    def path_clearance(self, setpoints: np.ndarray, every: int = 10) -> float:
+        """Least gap (m) between any arm or gripper geom and any object or bin geom, their world bounding boxes
+        compared, over the arm at ``setpoints`` (each ``every``-th and the last), with the gripper and the objects
+        as they are now. Two boxes are apart by the largest of their gaps along x, y and z; positive: the move
+        passes clear of everything, so it cannot touch anything."""
+        w, sm = self.world, self.world.sm
+        obstacles = [int(g) for g in np.flatnonzero(sm.geom_labels >= 0) if w.active[sm.geom_labels[g]]]
+        obstacles += [int(g) for g in sm.bin_geoms]
+        if not obstacles:
+            return float("inf")
+        olo, ohi = self._world_boxes(w.data, np.array(obstacles))
+        d = self._scratch
+        d.qpos[:] = w.data.qpos
+        least = float("inf")
+        for q in np.concatenate([setpoints[::every], setpoints[-1:]]):
+            d.qpos[sm.arm_qpos_adr] = q
+            mujoco.mj_kinematics(w.model, d)
+            rlo, rhi = self._world_boxes(d, self._robot_geoms)
+            gap = np.maximum(olo[None] - rhi[:, None], rlo[:, None] - ohi[None])  # (robot, obstacle, axis)
+            least = min(least, float(gap.max(axis=2).min()))
+        return least
+
+    def _return_to_park(self, res: ExecutionResult) -> None:
+        """place=False: back to park, set rather than simulated when the move provably touches nothing."""
+        w, sm = self.world, self.world.sm
+        q_park = w.park_arm_qpos()
+        path = joint_trajectory(self._arm_q(), q_park, self.vmax, self.amax, self.dt)
+        w.data.ctrl[sm.gripper_actuator] = self.stroke
+        if self.path_clearance(path) > PARK_CLEARANCE:
+            w.data.qpos[sm.arm_qpos_adr] = q_park
+            w.data.qvel[sm.arm_dof_adr] = 0.0
+            w.data.ctrl[sm.arm_actuators] = q_park
+            mujoco.mj_forward(w.model, w.data)
+            res.return_simulated = False
+        else:
+            self._run(path, res)
+            res.return_simulated = True
 
     def _retreat(self, res: ExecutionResult) -> None:
         """After a failure: open, rise straight up if low, and return to the park pose."""
