@@ -74,3 +74,21 @@ def test_path_clearance_sees_an_object_in_the_way():
         assert e.path_clearance(np.array([q_low])) < 0.0
     finally:
         world.close()
+
+
+def test_lift_only_attempts_simulate_less_and_lift_the_same(tmp_path):
+    """The same seeded attempts with and without the place step: identical lifted outcomes (everything up to the
+    hold is the same simulation), and the lift-only ones step at least 1 s less of simulated time (the carry to
+    the bin and the release wait are gone; the record's ``timings["simulated"]``)."""
+    placing = run_protocol(parse_protocol({**SMALL, "place": True}), "oracle", tmp_path / "p", workers=1,
+                           progress=False, figures=0)  # fmt: skip
+    lifting = run_protocol(parse_protocol(dict(SMALL)), "oracle", tmp_path / "l", workers=1, progress=False,
+                           figures=0)  # fmt: skip
+    by_key = {r.key: r for r in placing.records}
+    for r in lifting.records:
+        p = by_key[r.key]
+        assert (r.outcome.lifted, r.outcome.reason) == (p.outcome.lifted, p.outcome.reason)
+        assert p.outcome.placed is not None and r.outcome.placed is None
+        assert 0.5 < r.timings["simulated"] < 12.0 and 0.5 < p.timings["simulated"] < 12.0
+        if r.outcome.lifted:
+            assert p.timings["simulated"] - r.timings["simulated"] > 1.0, (p.timings, r.timings)

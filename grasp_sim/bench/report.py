@@ -160,6 +160,8 @@ class Report:
     links: list[tuple[str, str]] = field(default_factory=list)
     #: Seconds per attempt per stage: {stage: {"median", "p90", "n"}} (:func:`stage_latency`).
     latency: dict[str, dict[str, float]] = field(default_factory=dict)
+    #: Simulated (MuJoCo) seconds per attempt: {"median", "p90", "n"}, or None (:func:`simulated_seconds`).
+    simulated: dict[str, float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -175,6 +177,7 @@ class Report:
             "comparison": [r.to_dict() for r in self.comparison],
             "figures": [{"caption": c, "path": p} for c, p in self.links],
             "latency_s": self.latency,
+            "simulated_s": self.simulated,
         }
 
 
@@ -300,6 +303,20 @@ def per_scene_table(
 
 #: Stages of an attempt's ``timings``, in the order tables list them.
 STAGES = ("physics", "render", "inference", "ik", "bookkeeping", "total")
+#: The ``timings`` key of the simulated seconds an attempt stepped (not a wall-time stage).
+SIMULATED = "simulated"
+
+
+def simulated_seconds(records: Iterable[AttemptRecord]) -> dict[str, float] | None:
+    """Median and 90th percentile of the simulated (MuJoCo) seconds per attempt, or None when no record has
+    them (records written before they were recorded)."""
+    import numpy as np
+
+    v = [float(r.timings[SIMULATED]) for r in _unique(records) if SIMULATED in (r.timings or {})]
+    if not v:
+        return None
+    a = np.asarray(v)
+    return {"median": float(np.median(a)), "p90": float(np.percentile(a, 90)), "n": int(a.size)}
 
 
 def stage_latency(records: Iterable[AttemptRecord]) -> dict[str, dict[str, float]]:
@@ -310,7 +327,7 @@ def stage_latency(records: Iterable[AttemptRecord]) -> dict[str, dict[str, float
     per: dict[str, list[float]] = defaultdict(list)
     for r in _unique(records):
         for k, v in (r.timings or {}).items():
-            if isinstance(v, (int, float)) and v == v:
+            if k != SIMULATED and isinstance(v, (int, float)) and v == v:
                 per[k].append(float(v))
     out = {}
     for k in [*STAGES, *sorted(set(per) - set(STAGES))]:
@@ -472,6 +489,7 @@ def build_report(
         messages=top_messages(records),
         errors=error_share(records, max_error_share),
         latency=stage_latency(records),
+        simulated=simulated_seconds(records),
     )
 
 
@@ -611,6 +629,10 @@ def render_markdown(report: Report) -> str:
             for k, v in report.latency.items()
         ]
         out.append(_md_table(["Stage", "Median", "90th percentile", "Attempts"], rows, [False, True, True, True]))
+        sim = report.simulated
+        if sim:
+            out += ["", f"Simulated time per attempt: median {sim['median']:.2f} s, 90th percentile {sim['p90']:.2f} s "
+                        f"({sim['n']} attempts)."]
     if report.links:
         out += ["", "## Figures", ""]
         out += [f"- [{caption}]({path})" for caption, path in report.links]

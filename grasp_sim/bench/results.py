@@ -18,7 +18,8 @@ Record schema (one object per line, UTF-8, keys in this order; :class:`AttemptRe
       "objects_presented": int,                 # objects on the table at the start of this round
       "objects_removed": int,                   # removed so far in this round, after this attempt
       "round_done": bool,                       # this attempt ended its round
-      "timings": {"physics": s, "render": s, "inference": s, "ik": s, "bookkeeping": s, "total": s},
+      "timings": {"physics": s, "render": s, "inference": s, "ik": s, "bookkeeping": s, "total": s,
+                  "simulated": s},              # wall seconds per stage; simulated: MuJoCo seconds stepped
       "version": str                            # grasp_sim version that produced the line
     }
 
@@ -53,7 +54,8 @@ try:  # advisory lock against two runs appending to one file (POSIX only)
 except ImportError:  # pragma: no cover - Windows
     fcntl = None  # type: ignore[assignment]
 
-#: Stage names of :attr:`AttemptRecord.timings` (seconds each; ``total`` is the whole attempt).
+#: Stage names of :attr:`AttemptRecord.timings` (seconds each; ``total`` is the whole attempt). The record's
+#: ``timings`` also holds ``simulated``: the simulated (MuJoCo) seconds the attempt stepped, not a stage.
 TIMING_STAGES: tuple[str, ...] = ("physics", "render", "inference", "ik", "bookkeeping", "total")
 
 #: Keys of one record, in the order they are written.

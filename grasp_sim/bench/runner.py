@@ -293,6 +293,7 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
     overhead = time.perf_counter() - t_round - settle_time
     for attempt in range(max_attempts):
         t_att = time.perf_counter()
+        sim0 = 0.0 if attempt == 0 else world.data.time  # attempt 0 counts the round's settle (reset sets time 0)
         timings = {
             "physics": settle_time if attempt == 0 else 0.0,
             "render": 0.0,
@@ -371,6 +372,7 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
         total = time.perf_counter() - t_att + (overhead if attempt == 0 else 0.0)
         timings["bookkeeping"] = max(0.0, total - sum(timings.values()))
         timings["total"] = total
+        timings["simulated"] = float(world.data.time - sim0)  # simulated seconds (not a stage: not in total)
         if not pr.place:  # lifted-only scoring: placed is not measured, for failures as for successes
             outcome = dataclasses.replace(outcome, placed=None)
         rec = AttemptRecord(
