@@ -608,12 +608,37 @@ def cmd_import_objects(args: argparse.Namespace) -> int:
         max_min_width=None if args.max_width_mm is None else args.max_width_mm / 1000.0,
     )
     for r in reports:
+        if r["skipped"]:
+            print(
+                f"{r['name']:32s} skipped: {r['min_grasp_width'] * 1000:.0f} mm wide upright, narrow enough in "
+                f"{r['share']:.0%} of its stable poses (--max-width-mm)"
+            )
+            continue
         dims = " x ".join(f"{d * 1000:.0f}" for d in r["dimensions"])
         print(
             f"{r['name']:32s} {dims:>16s} mm  {r['mass'] * 1000:7.1f} g  {r['pieces']:3d} pieces ({r['collision']})"
-            f"  inertia of {r['inertia_from']}"
+            f"  inertia of {r['inertia_from']}  {r['stable_poses']} stable poses"
         )
-    print(f"{len(reports)} object(s) imported")
+    print(f"{sum(not r['skipped'] for r in reports)} object(s) imported, {sum(r['skipped'] for r in reports)} skipped")
+    return 0
+
+
+def cmd_stable_poses(args: argparse.Namespace) -> int:
+    from grasp_sim.world.objects import get_object, get_object_set
+    from grasp_sim.world.resting import write_stable_poses
+
+    names = list(args.names) if args.names else list(get_object_set(args.set))
+    folders = [Path(n) if ("/" in n or Path(n).is_dir()) else get_object(n).folder for n in names]
+    for folder in folders:
+        if not (folder / "object.toml").is_file():
+            raise ConfigurationError(f"{folder}: no object.toml (not an object folder)")
+    for folder in folders:
+        rp = write_stable_poses(folder)
+        top = ", ".join(f"{p.probability:.2f}" for p in rp.poses[:4])
+        print(
+            f"{folder.name:32s} {len(rp.poses):2d} poses of {rp.clusters:2d} clusters ({rp.covered}/{rp.drops} drops;"
+            f" {rp.not_at_rest} not at rest; {rp.sim_time:.0f} s simulated)  p = {top}"
+        )
     return 0
 
 
@@ -874,9 +899,18 @@ def build_parser() -> argparse.ArgumentParser:
         "--max-width-mm",
         type=float,
         default=None,
-        help="only objects whose smaller x/y extent is at most this (80: what a 2F-85 closes on top-down)",
+        help="only objects at most this wide over yaw upright, or in >= 10%% of their stable poses "
+        "(80: what a 2F-85 closes on top-down)",
     )
     im.set_defaults(fn=cmd_import_objects)
+    sp = sub.add_parser(
+        "stable-poses", help="(re)compute the stable resting poses of imported objects and write them to object.toml"
+    )
+    sp.add_argument(
+        "names", nargs="*", metavar="OBJECT", help="object names or folders (default: every object of --set)"
+    )
+    sp.add_argument("--set", default="ycb_all", help="object set used when no names are given (default: ycb_all)")
+    sp.set_defaults(fn=cmd_stable_poses)
     sub.add_parser("protocols", help="list benchmark protocols").set_defaults(fn=cmd_protocols)
     return ap
 

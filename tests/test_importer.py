@@ -12,7 +12,7 @@ import pytest
 import trimesh
 
 from grasp_sim.cli import main as cli_main
-from grasp_sim.world import importer, object_shapes, objects
+from grasp_sim.world import importer, object_shapes, objects, resting
 from grasp_sim.world.decompose import DecompositionParams, read_obj
 
 if sys.version_info >= (3, 11):
@@ -188,7 +188,7 @@ def test_ycb_objects_are_in_the_library_format_and_sets():
         obj = CATALOG[n]
         d = _assert_library_frame(obj.folder)
         assert d["license"].startswith("CC BY 4.0") and "Calli" in d["attribution"]
-        assert min(obj.dimensions[:2]) <= 0.0805 and 0.005 <= obj.mass <= 1.5
+        assert resting.graspable_top_down(obj, 0.080) and 0.005 <= obj.mass <= 1.5
         assert list(obj.collision_meshes) == sorted((obj.folder / "collision").glob("*.obj"))
         com, inertia = objects.inertial(obj)
         lo, hi = np.array([-obj.dimensions[0] / 2, -obj.dimensions[1] / 2, 0]), np.array(obj.dimensions) * [0.5, 0.5, 1]

@@ -13,8 +13,9 @@ Each object is written in the library's format (:mod:`grasp_sim.world.objects`):
 xy bounding box of the visual mesh is centred on the origin and the lowest point of the object (visual or
 collision) is at z = 0; convex pieces ``collision/<hash12>_<NN>.obj``; ``object.toml`` with the dimensions,
 mass (with where it came from), the library's friction, the mean colour (``rgba``) when known, min_grasp_width
-(min caliper of the xy projection, as :mod:`~grasp_sim.world.object_shapes` computes it), and ``source``,
-``license`` and ``attribution`` text. Collision pieces:
+(min caliper of the xy projection, as :mod:`~grasp_sim.world.object_shapes` computes it), ``source``,
+``license`` and ``attribution`` text, and the stable resting poses (``[[stable_poses]]``, found by dropping the
+written object in simulation: :mod:`grasp_sim.world.resting`). Collision pieces:
 
 * given pieces are checked (closed, volume > 0, equal to their convex hull within :data:`CONVEX_TOL`) and
   written as their convex hulls;
@@ -49,6 +50,8 @@ import trimesh
 from grasp_sim.errors import ConfigurationError
 from grasp_sim.world.decompose import DecompositionParams, canonical_obj, decompose, obj_text, read_obj
 from grasp_sim.world.object_shapes import COACD, OBJECT_FRICTION, min_caliper_width, toml_value
+from grasp_sim.world.objects import read_object
+from grasp_sim.world.resting import DEFAULT_DROPS, DropParams, graspable_share, graspable_top_down, write_stable_poses
 
 #: Largest and smallest allowed bounding-box extent (m): outside, the scale is taken to be wrong (mm, inches).
 MAX_EXTENT, MIN_EXTENT = 1.0, 0.005
@@ -257,8 +260,16 @@ def import_object(
     density: float | None = None,
     coacd_params: DecompositionParams = COACD,
     overwrite: bool = True,
+    drops: DropParams | None = DEFAULT_DROPS,
+    max_min_width: float | None = None,
 ) -> dict:
-    """Check ``so``, write ``out_dir/<so.name>/`` atomically and return a small report."""
+    """Check ``so``, write ``out_dir/<so.name>/`` atomically and return a small report.
+
+    ``drops``: how the stable resting poses are found (:mod:`grasp_sim.world.resting`; ``None``: none written).
+    ``max_min_width`` (m): write the object only if a top-down gripper of that opening can take it, upright or in
+    its stable poses (:func:`~grasp_sim.world.resting.graspable_top_down`); else nothing is written and the report
+    says ``"skipped": True``.
+    """
     vis = so.visual
     lo, hi = vis.bounds
     ext = hi - lo
@@ -363,6 +374,12 @@ def import_object(
         for i, (pv, pf) in enumerate(piece_arrays):
             (tmp / "collision" / f"{h}_{i:02d}.obj").write_text(obj_text(pv, pf, f"convex piece {i} of {so.name}"))
         (tmp / "object.toml").write_text("\n".join(lines) + "\n")
+        n_poses = len(write_stable_poses(tmp, drops).poses) if drops is not None else 0
+        written = read_object(tmp)
+        share = graspable_share(written, max_min_width) if max_min_width is not None else None
+        if max_min_width is not None and not graspable_top_down(written, max_min_width):
+            shutil.rmtree(tmp)
+            return {"name": so.name, "skipped": True, "min_grasp_width": written.min_grasp_width, "share": share}
         if target.exists():
             old = Path(tempfile.mkdtemp(prefix=f".old-{so.name}-", dir=out_dir))
             target.rename(old / so.name)
@@ -381,6 +398,10 @@ def import_object(
         "dimensions": dims,
         "offset": tuple(float(s) for s in shift),
         "inertia_from": "visual" if visual_volume is not None else "collision",
+        "stable_poses": n_poses,
+        "min_grasp_width": written.min_grasp_width,
+        "share": share,
+        "skipped": False,
     }
 
 
@@ -408,11 +429,14 @@ def import_objects(
     density: float | None = None,
     only: Sequence[str] = (),
     max_min_width: float | None = None,
+    drops: DropParams | None = DEFAULT_DROPS,
 ) -> list[dict]:
     """Import every object of ``src`` (or those in ``only``) into ``out`` (default: the package's objects).
 
-    ``max_min_width`` (m) keeps only objects whose smaller x/y extent is at most this (YCB: 0.080, what a
-    2F-85 can close on top-down).
+    ``max_min_width`` (m) keeps only objects a top-down gripper of that opening can take, upright or in their
+    stable poses (YCB: 0.080, what a 2F-85 closes on; :func:`~grasp_sim.world.resting.graspable_top_down`); the
+    others are reported with ``"skipped": True``.
+    ``drops``: how stable poses are found (``None``: not computed).
     """
     from grasp_sim import resources
 
@@ -423,9 +447,7 @@ def import_objects(
         objs = read_obj_folder(src, prefix, only)
     else:
         raise ImportObjectError(f"unknown format {fmt!r}: 'ycb' or 'obj'")
-    if max_min_width is not None:
-        objs = [o for o in objs if min(o.visual.extents[:2]) <= max_min_width]
-    reports = [import_object(o, out, density) for o in objs]
-    if fmt == "ycb" and reports:
+    reports = [import_object(o, out, density, drops=drops, max_min_width=max_min_width) for o in objs]
+    if fmt == "ycb" and any(not r["skipped"] for r in reports):
         (out / "YCB_ATTRIBUTION.md").write_text(ycb_attribution_markdown(src))
     return reports

@@ -40,6 +40,31 @@ VISUAL_GROUP, COLLISION_GROUP = 2, 3
 
 
 @dataclass(frozen=True)
+class StablePose:
+    """One resting pose of an object on a flat table, found by dropping it (:mod:`grasp_sim.world.resting`).
+
+    ``quat`` (w, x, y, z) turns the object frame into the pose, without yaw (the smallest rotation that brings
+    the object-frame direction :meth:`down` to the world's -z); a random yaw about the world z goes on top.
+    ``z`` (m) is the height of the object-frame origin above the table that puts the object's lowest point on
+    it; ``probability`` the share of the drops that ended in this pose (the poses of an object sum to 1);
+    ``width`` (m) the smallest horizontal width of the posed visual mesh over yaw (what a top-down parallel
+    gripper must span: min caliper of its xy projection).
+    """
+
+    quat: tuple[float, float, float, float]
+    z: float
+    probability: float
+    width: float
+
+    def down(self) -> np.ndarray:
+        """The object-frame unit vector (3,) that points straight down in this pose."""
+        w, x, y, z = self.quat
+        # third row of the rotation matrix = the object-frame coordinates of the world z axis
+        up = np.array([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)])
+        return -up / np.linalg.norm(up)
+
+
+@dataclass(frozen=True)
 class ObjectSpec:
     """One object of the library. Lengths in metres, mass in kg.
 
@@ -47,7 +72,9 @@ class ObjectSpec:
     horizontal width of the resting object over yaw (min caliper of the xy projection of the mesh, or of its
     top-graspable part, ``grasp_part``, e.g. a mug's handle). ``rgba`` is the object's own colour (imported
     objects with a known mean colour; else the scene picks one), ``inertia_from`` ``"visual"`` or
-    ``"collision"`` (the convex pieces: for an imported visual mesh that is not closed).
+    ``"collision"`` (the convex pieces: for an imported visual mesh that is not closed). ``stable_poses`` are
+    the object's resting poses, most frequent first (imported objects; empty for the generated ones, which
+    rest upright).
     """
 
     name: str
@@ -66,6 +93,7 @@ class ObjectSpec:
     decomposition_hash: str = ""
     rgba: tuple[float, float, float, float] | None = None
     inertia_from: str = "visual"
+    stable_poses: tuple[StablePose, ...] = ()
 
     def graspable_by(self, stroke: float, clearance: float = 0.01) -> bool:
         """True when a parallel gripper of ``stroke`` (m) opens ``clearance`` (m) wider than the object."""
@@ -98,7 +126,32 @@ def _read_spec(folder: Path) -> ObjectSpec:
         decomposition_hash=d["decomposition_hash"],
         rgba=tuple(float(x) for x in d["rgba"]) if "rgba" in d else None,  # type: ignore[arg-type]
         inertia_from=d.get("inertia_from", "visual"),
+        stable_poses=_read_stable_poses(folder, d.get("stable_poses", [])),
     )
+
+
+def _read_stable_poses(folder: Path, tables: list) -> tuple[StablePose, ...]:
+    """The ``[[stable_poses]]`` tables of an ``object.toml`` (quat normalised); a malformed one names the file."""
+    poses = []
+    for i, t in enumerate(tables):
+        try:
+            q = np.array([float(x) for x in t["quat"]])
+            z, p, w = float(t["z"]), float(t["probability"]), float(t["width"])
+            if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 0.5 or not 0.0 < p <= 1.0:
+                raise ValueError(f"quat {t['quat']!r}, probability {p!r}")
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(
+                f"{folder / 'object.toml'}: [[stable_poses]] entry {i} needs quat = [w, x, y, z], z (m), width (m) "
+                f"and probability in (0, 1]: {e}"
+            ) from None
+        q /= np.linalg.norm(q)
+        poses.append(StablePose(tuple(float(x) for x in q), z, p, w))  # type: ignore[arg-type]
+    return tuple(poses)
+
+
+def read_object(folder: Path) -> ObjectSpec:
+    """The object of one library folder (``folder/object.toml`` and the files it names), uncached."""
+    return _read_spec(Path(folder))
 
 
 def read_catalog(root: Path) -> dict[str, ObjectSpec]:
@@ -135,15 +188,19 @@ _HOUSEHOLD = (
 )
 _ADVERSARIAL = ("adv_c1", "adv_c2", "adv_c3", "adv_c4", "adv_c5", "adv_c6")
 
-#: The imported YCB objects (``python -m grasp_sim import-objects ../shared/ycb --prefix ycb_
-#: --max-width-mm 80``: the ones whose smaller x/y extent a 2F-85 can close on top-down; YCB_ATTRIBUTION.md).
+#: The imported YCB objects (``python -m grasp_sim import-objects ../shared/ycb --prefix ycb_ --max-width-mm 80``:
+#: those a 2F-85 can close on top-down, at most 80 mm wide over yaw upright or in >= 10 % of their stable
+#: resting poses, :func:`grasp_sim.world.resting.graspable_top_down`; YCB_ATTRIBUTION.md).
 _YCB_ALL = (
     "ycb_003_cracker_box",
     "ycb_004_sugar_box",
     "ycb_005_tomato_soup_can",
     "ycb_006_mustard_bottle",
+    "ycb_007_tuna_fish_can",
+    "ycb_008_pudding_box",
     "ycb_009_gelatin_box",
     "ycb_010_potted_meat_can",
+    "ycb_011_banana",
     "ycb_012_strawberry",
     "ycb_013_apple",
     "ycb_014_lemon",
@@ -154,9 +211,13 @@ _YCB_ALL = (
     "ycb_021_bleach_cleanser",
     "ycb_026_sponge",
     "ycb_030_fork",
+    "ycb_031_spoon",
     "ycb_032_knife",
     "ycb_038_padlock",
     "ycb_040_large_marker",
+    "ycb_042_adjustable_wrench",
+    "ycb_043_phillips_screwdriver",
+    "ycb_044_flat_screwdriver",
     "ycb_050_medium_clamp",
     "ycb_055_baseball",
     "ycb_056_tennis_ball",
@@ -171,7 +232,9 @@ _YCB_ALL = (
     "ycb_065_c_cups",
     "ycb_065_d_cups",
     "ycb_065_e_cups",
+    "ycb_065_f_cups",
     "ycb_070_b_colored_wood_blocks",
+    "ycb_071_nine_hole_peg_test",
     "ycb_072_c_toy_airplane",
     "ycb_072_d_toy_airplane",
     "ycb_073_b_lego_duplo",
