@@ -43,7 +43,7 @@ from grasp_sim.errors import ConfigurationError, SceneFileError, UnknownNameErro
 from grasp_sim.geometry import is_finite_number
 from grasp_sim.world.appearance import Appearance
 from grasp_sim.world.scene import SceneConfig
-from grasp_sim.world.scenes import SCENE_TYPES
+from grasp_sim.world.scenes import SCENE_PARAM_CHOICES, SCENE_TYPES
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -303,11 +303,11 @@ def _parse_scene_params(
     fn = SCENE_TYPES.get(scene)
     accepted = (
         {}
-        if fn is None or scene == "single"  # single and file scenes take no parameters from the protocol
+        if fn is None  # file scenes take no parameters from the protocol; single ones no index (the runner's)
         else {
             p.name: p.default
             for p in inspect.signature(fn).parameters.values()
-            if p.kind is inspect.Parameter.KEYWORD_ONLY
+            if p.kind is inspect.Parameter.KEYWORD_ONLY and p.name != "index"
         }
     )
     for k, v in params.items():
@@ -315,7 +315,10 @@ def _parse_scene_params(
             raise fail(
                 "scene_params", f"{scene!r} scenes take no parameter {k!r}; valid: {sorted(accepted) or 'none'}"
             )
-        if _is_int(accepted[k]):
+        if isinstance(accepted[k], str):
+            if v not in SCENE_PARAM_CHOICES[k]:
+                raise fail("scene_params", f"{k!r} must be one of {list(SCENE_PARAM_CHOICES[k])}, got {v!r}")
+        elif _is_int(accepted[k]):
             if not _is_int(v) or not 1 <= v <= MAX_COUNT:
                 raise fail("scene_params", f"{k!r} must be an integer in [1, {MAX_COUNT}], got {v!r}")
         elif not is_finite_number(v) or not 0.0 <= v <= 1.0:

@@ -249,7 +249,8 @@ def plan_round(protocol: Protocol, world, rng: np.random.Generator, round_index:
 
     pool, layout = world.sm.object_names, world.sm.layout
     if protocol.scene == "single":
-        return plan_scene("single", pool, layout, rng, index=round_index // protocol.attempts_per_object)
+        index = round_index // protocol.attempts_per_object
+        return plan_scene("single", pool, layout, rng, index=index, **protocol.scene_params)
     if protocol.scene == "file":
         return load_scene_file(protocol.scene_file, pool, layout)
     return plan_scene(protocol.scene, pool, layout, rng, **protocol.scene_params)

@@ -8,6 +8,13 @@ Each generator is a small named function registered in :data:`SCENE_TYPES` and c
 * ``clutter`` — 10–15 objects dropped as a pile over a small region with random orientations, then settled.
 * ``packed``  — k objects upright with random yaw in a small square, rectangles allowed to touch (no gap).
 * ``file``    — objects and poses read from a TOML file (hand-made hard cases), see :func:`load_scene_file`.
+
+``single``, ``multi`` and ``packed`` take ``poses``: ``"upright"`` (the default: the pose the mesh was written
+in) or ``"stable"``: each object in one of its stable resting poses (imported objects, ``[[stable_poses]]`` of
+its ``object.toml``), drawn by probability, random yaw on top; with ``max_width`` (m) only from the poses whose
+footprint is at most that wide over yaw (what a top-down gripper can take; upright when none is). Objects
+without stable poses (the generated ones) stay upright. The ``upright`` default draws exactly the random numbers
+it drew before poses existed, so old seeds give the same scenes.
 """
 
 from __future__ import annotations
@@ -25,7 +32,7 @@ import numpy as np
 from grasp_sim.errors import SceneFileError, WorkspaceError, lookup
 from grasp_sim.geometry import is_finite_number
 from grasp_sim.world.decompose import read_obj
-from grasp_sim.world.objects import add_object_body, get_object
+from grasp_sim.world.objects import StablePose, add_object_body, get_object
 from grasp_sim.world.scene import ARM_LAYOUTS, PARK_Z, ArmLayout, _add_table, check_placement
 from grasp_sim.world.world import Placement, yaw_quat
 
@@ -61,6 +68,63 @@ class ScenePlan:
     overlaps: tuple[Overlap, ...] = ()
 
 
+#: The values of the ``poses`` scene parameter (module docstring).
+POSE_MODES = ("upright", "stable")
+#: The string-valued scene parameters and their allowed values (checked by the protocol loader).
+SCENE_PARAM_CHOICES: dict[str, tuple[str, ...]] = {"poses": POSE_MODES}
+#: ``max_width`` default (m): no limit on the footprint of a stable pose.
+ANY_WIDTH = 1.0
+
+
+@dataclass(frozen=True)
+class PosedFootprint:
+    """An object turned into a resting pose (no yaw): ``quat`` (w, x, y, z), ``z`` (m) of its origin with the
+    lowest point on the table, and its xy bounding box in that pose: ``centre`` (m, from the origin) and
+    ``size`` (dx, dy) (m). ``upright``: the object's own frame, placed as before stable poses existed (origin
+    2 mm above the table)."""
+
+    quat: tuple[float, float, float, float]
+    z: float
+    centre: tuple[float, float]
+    size: tuple[float, float]
+    upright: bool = False
+
+
+def _upright_footprint(name: str) -> PosedFootprint:
+    dx, dy, _ = get_object(name).dimensions
+    return PosedFootprint((1.0, 0.0, 0.0, 0.0), 0.0, (0.0, 0.0), (dx, dy), upright=True)
+
+
+@functools.lru_cache(maxsize=1024)
+def _posed_footprint(name: str, pose: StablePose) -> PosedFootprint:
+    xy = (_collision_vertices(name) @ _rotation_matrix(pose.quat).T)[:, :2]
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    centre, size = (lo + hi) / 2.0, hi - lo
+    return PosedFootprint(pose.quat, pose.z, (float(centre[0]), float(centre[1])), (float(size[0]), float(size[1])))
+
+
+def choose_pose(name: str, rng: np.random.Generator, poses: str, max_width: float = ANY_WIDTH) -> PosedFootprint:
+    """The resting pose of ``name`` in a generated scene (module docstring); ``rng`` is used only for
+    ``poses="stable"`` on an object with stable poses."""
+    lookup("pose mode", {m: m for m in POSE_MODES}, poses)
+    cands = [p for p in get_object(name).stable_poses if p.width <= max_width] if poses == "stable" else []
+    if not cands:
+        return _upright_footprint(name)
+    prob = np.array([p.probability for p in cands])
+    pose = cands[int(rng.choice(len(cands), p=prob / prob.sum()))]
+    return _posed_footprint(name, pose)
+
+
+def _placement(index: int, fp: PosedFootprint, x: float, y: float, yaw: float) -> Placement:
+    """``index`` in pose ``fp``, its footprint centred at (x, y) after a turn of ``yaw`` (rad) about the world z,
+    lowest point 2 mm above the table."""
+    if fp.upright:
+        return Placement(index, *_upright("", x, y, yaw))
+    c, s = math.cos(yaw), math.sin(yaw)
+    ox, oy = x - (c * fp.centre[0] - s * fp.centre[1]), y - (s * fp.centre[0] + c * fp.centre[1])
+    return Placement(index, (ox, oy, fp.z + 0.002), quat_mul(yaw_quat(yaw), fp.quat))
+
+
 def random_quat(rng: np.random.Generator) -> tuple[float, float, float, float]:
     q = rng.normal(size=4)
     q /= np.linalg.norm(q)
@@ -71,8 +135,8 @@ def _upright(name: str, x: float, y: float, yaw: float) -> tuple[tuple[float, fl
     return (x, y, 0.002), yaw_quat(yaw)
 
 
-def _obb_corners(name: str, x: float, y: float, yaw: float, pad: float) -> np.ndarray:
-    dx, dy, _ = get_object(name).dimensions
+def _obb_corners(size: tuple[float, float], x: float, y: float, yaw: float, pad: float) -> np.ndarray:
+    dx, dy = size
     hx, hy = 0.5 * dx + pad, 0.5 * dy + pad
     c, s = math.cos(yaw), math.sin(yaw)
     local = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
@@ -92,18 +156,25 @@ def _overlap(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 def _sample_separated(
-    names: Sequence[str], layout: ArmLayout, rng: np.random.Generator, gap: float, region: float | None = None
+    names: Sequence[str],
+    layout: ArmLayout,
+    rng: np.random.Generator,
+    gap: float,
+    region: float | None = None,
+    sizes: Sequence[tuple[float, float]] | None = None,
 ) -> list[tuple[float, float, float]]:
-    """Rejection-sample (x, y, yaw) whose bounding rectangles are ``gap`` apart, centres inside the workspace
-    (or inside a ``2*region`` square at its centre)."""
+    """Rejection-sample (x, y, yaw) whose bounding rectangles (``sizes`` (dx, dy) m each, default the upright
+    ones) are ``gap`` apart, centres inside the workspace (or inside a ``2*region`` square at its centre)."""
+    if sizes is None:
+        sizes = [tuple(get_object(n).dimensions[:2]) for n in names]  # type: ignore[misc]
     ws = layout.workspace
     cx, cy = ws.centre
     for _ in range(100):
         placed: list[tuple[float, float, float]] = []
         boxes: list[np.ndarray] = []
         ok = True
-        for n in names:
-            half_min = 0.5 * min(get_object(n).dimensions[:2])
+        for size in sizes:
+            half_min = 0.5 * min(size)
             for _ in range(300):
                 if region is None:
                     x = rng.uniform(ws.x[0] + half_min, ws.x[1] - half_min)
@@ -111,7 +182,7 @@ def _sample_separated(
                 else:
                     x, y = cx + rng.uniform(-region, region), cy + rng.uniform(-region, region)
                 yaw = rng.uniform(-math.pi, math.pi)
-                box = _obb_corners(n, x, y, yaw, 0.5 * gap)
+                box = _obb_corners(size, x, y, yaw, 0.5 * gap)
                 if not any(_overlap(box, b) for b in boxes):
                     placed.append((x, y, yaw))
                     boxes.append(box)
@@ -127,12 +198,18 @@ def _sample_separated(
 
 
 def plan_single(
-    pool: Sequence[str], layout: ArmLayout, rng: np.random.Generator, *, index: int | None = None
+    pool: Sequence[str],
+    layout: ArmLayout,
+    rng: np.random.Generator,
+    *,
+    index: int | None = None,
+    poses: str = "upright",
+    max_width: float = ANY_WIDTH,
 ) -> ScenePlan:
     i = int(rng.integers(len(pool))) if index is None else index
-    ((x, y, yaw),) = _sample_separated([pool[i]], layout, rng, gap=0.0)
-    pos, quat = _upright(pool[i], x, y, yaw)
-    return ScenePlan("single", (Placement(i, pos, quat),), settle_time=1.0)
+    fp = choose_pose(pool[i], rng, poses, max_width)
+    ((x, y, yaw),) = _sample_separated([pool[i]], layout, rng, gap=0.0, sizes=[fp.size])
+    return ScenePlan("single", (_placement(i, fp, x, y, yaw),), settle_time=1.0)
 
 
 def _choose(pool: Sequence[str], k: int, rng: np.random.Generator) -> list[int]:
@@ -142,20 +219,36 @@ def _choose(pool: Sequence[str], k: int, rng: np.random.Generator) -> list[int]:
 
 
 def plan_multi(
-    pool: Sequence[str], layout: ArmLayout, rng: np.random.Generator, *, k: int = 4, gap: float = 0.04
+    pool: Sequence[str],
+    layout: ArmLayout,
+    rng: np.random.Generator,
+    *,
+    k: int = 4,
+    gap: float = 0.04,
+    poses: str = "upright",
+    max_width: float = ANY_WIDTH,
 ) -> ScenePlan:
     idx = _choose(pool, k, rng)
-    poses = _sample_separated([pool[i] for i in idx], layout, rng, gap=gap)
-    pl = [Placement(i, *_upright(pool[i], x, y, yaw)) for i, (x, y, yaw) in zip(idx, poses, strict=True)]
+    fps = [choose_pose(pool[i], rng, poses, max_width) for i in idx]
+    xyyaw = _sample_separated([pool[i] for i in idx], layout, rng, gap=gap, sizes=[f.size for f in fps])
+    pl = [_placement(i, f, x, y, yaw) for i, f, (x, y, yaw) in zip(idx, fps, xyyaw, strict=True)]
     return ScenePlan("multi", tuple(pl), settle_time=1.0)
 
 
 def plan_packed(
-    pool: Sequence[str], layout: ArmLayout, rng: np.random.Generator, *, k: int = 5, region: float = 0.1
+    pool: Sequence[str],
+    layout: ArmLayout,
+    rng: np.random.Generator,
+    *,
+    k: int = 5,
+    region: float = 0.1,
+    poses: str = "upright",
+    max_width: float = ANY_WIDTH,
 ) -> ScenePlan:
     idx = _choose(pool, k, rng)
-    poses = _sample_separated([pool[i] for i in idx], layout, rng, gap=0.0, region=region)
-    pl = [Placement(i, *_upright(pool[i], x, y, yaw)) for i, (x, y, yaw) in zip(idx, poses, strict=True)]
+    fps = [choose_pose(pool[i], rng, poses, max_width) for i in idx]
+    xyyaw = _sample_separated([pool[i] for i in idx], layout, rng, gap=0.0, region=region, sizes=[f.size for f in fps])
+    pl = [_placement(i, f, x, y, yaw) for i, f, (x, y, yaw) in zip(idx, fps, xyyaw, strict=True)]
     return ScenePlan("packed", tuple(pl), settle_time=1.5)
 
 
