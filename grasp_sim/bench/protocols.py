@@ -18,7 +18,7 @@ published numbers of the paper it reproduces (for side-by-side tables). Keys::
     max_consecutive_failures = 2     # a round ends after this many failures in a row (VGN uses 2)
     seed = 0
     grip_force = 60.0                # N, optional
-    [scene_params]                   # passed to the scene generator (k, k_min, k_max, gap, region)
+    [scene_params]                   # passed to the scene generator (k, k_min, k_max, gap, region, poses, max_width)
     [appearance]                     # table, lighting, seed
     [published]                      # source = "...", and entries {successes, attempts} or {rate}
 
