@@ -354,7 +354,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
     cfg = GenerateConfig(
         scenes=args.scenes, seed=args.seed, arm=args.arm, gripper=args.gripper, camera=args.camera,
-        mix=args.mix, verify=args.verify,
+        mix=args.mix, verify=args.verify, object_set=args.object_set, poses=args.poses,
     )
     _warn_if_oversubscribed(args.workers)
     s = generate_dataset(cfg, args.out, workers=args.workers, resume=args.resume, progress=not args.quiet)
@@ -587,7 +587,7 @@ def cmd_networks(args: argparse.Namespace) -> int:
 def cmd_catalog(args: argparse.Namespace) -> int:
     from grasp_sim.world.objects import catalog_rows
 
-    rows = catalog_rows()
+    rows = catalog_rows(object_set=args.set)
     keys = list(rows[0].keys())
     print(" | ".join(keys))
     for r in rows:
@@ -783,6 +783,11 @@ def build_parser() -> argparse.ArgumentParser:
     ds.add_argument("--arm", default="ur5")
     ds.add_argument("--gripper", default="robotiq_2f85")
     ds.add_argument("--camera", default="realsense_d435")
+    ds.add_argument("--object-set", default="default", help="object set of the scenes, e.g. ycb (see 'catalog --set')")
+    ds.add_argument(
+        "--poses", choices=("upright", "stable"), default="upright",
+        help="single/multi scenes: objects upright, or in their stable resting poses (imported objects)",
+    )
     ds.add_argument("--resume", action="store_true")
     ds.add_argument("--quiet", action="store_true")
     ds.set_defaults(fn=cmd_dataset)
@@ -887,7 +892,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="only this network (and its variants); repeat for several (default: every network, takes minutes)",
     )
     nw.set_defaults(fn=cmd_networks)
-    sub.add_parser("catalog", help="the object catalog").set_defaults(fn=cmd_catalog)
+    ca = sub.add_parser("catalog", help="the object catalog (extents, mass, stable poses, ...)")
+    ca.add_argument("--set", default=None, metavar="NAME", help="only the objects of this object set, e.g. ycb")
+    ca.set_defaults(fn=cmd_catalog)
     im = sub.add_parser("import-objects", help="import external meshes (YCB, a folder of OBJ/STL) as library objects")
     im.add_argument("src", help="source folder (the prepared YCB copy, or a folder of <name>.obj|.stl)")
     im.add_argument("--prefix", default="", help="prefix of the object names, e.g. ycb_")

@@ -343,12 +343,19 @@ def add_object_body(
     return body
 
 
-def catalog_rows(catalog: dict[str, ObjectSpec] | None = None) -> list[dict]:
-    """One dict per object (sorted by category order, then name) for tables and the CLI."""
+def catalog_rows(catalog: dict[str, ObjectSpec] | None = None, object_set: str | None = None) -> list[dict]:
+    """One dict per object for tables and the CLI: every object (sorted by category order, then name), or those
+    of ``object_set`` in the set's order (an unknown set raises :class:`~grasp_sim.errors.UnknownNameError`
+    listing the valid ones). ``stable_poses`` counts the object's resting poses (0: it rests upright, as
+    generated); ``source`` is the first clause of its source text."""
     catalog = load_catalog() if catalog is None else catalog
     order = {"vrep": 0, "household": 1, "adversarial": 2}
+    if object_set is None:
+        specs = sorted(catalog.values(), key=lambda s: (order.get(s.category, 9), s.complexity or 0, s.name))
+    else:
+        specs = [lookup("object", catalog, n) for n in get_object_set(object_set)]
     rows = []
-    for s in sorted(catalog.values(), key=lambda s: (order.get(s.category, 9), s.complexity or 0, s.name)):
+    for s in specs:
         row = {
             "name": s.name,
             "category": s.category,
@@ -359,6 +366,8 @@ def catalog_rows(catalog: dict[str, ObjectSpec] | None = None) -> list[dict]:
             "convex_pieces": len(s.collision_meshes),
             "min_grasp_width_mm": round(s.min_grasp_width * 1000.0, 1),
             "grasp_part": s.grasp_part,
+            "stable_poses": len(s.stable_poses),
+            "source": s.source.split(" via ")[0].split(";")[0],
         }
         for g, stroke in GRIPPER_STROKES.items():
             row[f"graspable_{g}"] = s.graspable_by(stroke)
