@@ -120,3 +120,26 @@ def test_training_resumes_and_evaluates(tmp_path):
     assert man["training_data"]["images"] >= 1 and "hardware" in man["training_data"]
     ev = evaluate_checkpoint(r2["weights"], data, split="train")
     assert ev["image_wise"]["images"] >= 1 and 0.0 <= ev["image_wise"]["top1"] <= 1.0
+
+
+def test_ycb_scenes_generate_with_labels_in_stable_poses(tmp_path):
+    """The generator on the YCB set (stable poses): each scene's objects are YCB ones, and each has labels; the
+    executed labels mostly lift (the same >= 70 % as on the generated objects). Seed 6: its two scenes hold no
+    object wider than 75 mm in every pose (065_e/f cups), which get no labels (the labeller keeps 10 mm clearance)."""
+    from grasp_sim.world.objects import get_object_set
+
+    cfg = GenerateConfig(scenes=2, seed=6, object_set="ycb", poses="stable", mix={"single": 1.0}, verify=1.0)
+    s = generate_dataset(cfg, tmp_path / "ycb", progress=False)
+    metas = [json.loads(p.read_text()) for p in sorted((tmp_path / "ycb").glob("*_meta.json"))]
+    assert len(metas) == 2 and s["labels"] > 0
+    for m in metas:
+        assert m["scene"]["objects"] and set(m["scene"]["objects"]) <= set(get_object_set("ycb"))
+        assert m["n_labels"] > 0, m["scene"]["objects"]
+    assert s["label_precision"] >= 0.7, s["verified_failures"]
+
+
+def test_dataset_cli_takes_an_object_set_and_refuses_an_unknown_one(tmp_path, capsys):
+    from grasp_sim.cli import main
+
+    assert main(["dataset", "--scenes", "1", "--out", str(tmp_path / "d"), "--object-set", "ycbb", "--quiet"]) == 2
+    assert "unknown object set 'ycbb'" in capsys.readouterr().err and not (tmp_path / "d").exists()

@@ -36,7 +36,7 @@ import os
 import time
 from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -65,8 +65,16 @@ class GenerateConfig:
     verify: float = 0.05
     crop: int = 416
     height_jitter: float = 0.05
+    #: "upright" or "stable": single and multi scenes put imported objects (YCB) in stable resting poses
+    poses: str = "upright"
 
     def __post_init__(self) -> None:
+        from grasp_sim.world.objects import get_object_set
+        from grasp_sim.world.scenes import POSE_MODES
+
+        get_object_set(self.object_set)  # an unknown set lists the valid ones
+        if self.poses not in POSE_MODES:
+            raise ConfigurationError(f"poses must be one of {list(POSE_MODES)}, got {self.poses!r}")
         if self.scenes < 1:
             raise ConfigurationError(f"scenes must be >= 1, got {self.scenes}")
         if not 0.0 <= self.verify <= 1.0:
@@ -178,7 +186,11 @@ def generate_sample(args: tuple[GenerateConfig, int, str]) -> dict[str, Any]:
     kinds = sorted(cfg.mix)
     p = np.array([cfg.mix[k] for k in kinds], float)
     kind = kinds[int(rng.choice(len(kinds), p=p / p.sum()))]
-    params = {"single": {}, "multi": {"k": int(rng.integers(3, 6))}, "clutter": {"k_min": 8, "k_max": 12}}[kind]
+    params: dict[str, Any] = {
+        "single": {}, "multi": {"k": int(rng.integers(3, 6))}, "clutter": {"k_min": 8, "k_max": 12}
+    }[kind]
+    if cfg.poses != "upright" and kind != "clutter":  # clutter drops objects with random orientations anyway
+        params["poses"] = cfg.poses
     pool, layout = world.sm.object_names, world.sm.layout
     while True:
         try:
@@ -280,7 +292,8 @@ def generate_dataset(
             raise OutputExistsError(f"{out} already holds samples: pass --resume to continue, or choose another --out")
         if manifest.exists():
             old = json.loads(manifest.read_text()).get("settings", {})
-            diff = sorted(k for k in settings if k != "scenes" and old.get(k) != settings[k])
+            defaults = {f.name: f.default for f in fields(GenerateConfig) if f.default is not MISSING}
+            diff = sorted(k for k in settings if k != "scenes" and old.get(k, defaults.get(k)) != settings[k])
             if diff:
                 raise ConfigurationError(
                     f"{out} was generated with other settings ({', '.join(diff)}); use another --out"
