@@ -182,3 +182,20 @@ def test_multi_scene_in_stable_poses_keeps_objects_apart():
     assert not scenes.placement_overlaps(names, [(p.pos, p.quat) for p in plan.placements])
     for n, p in zip(names, plan.placements, strict=True):
         assert _lowest_point(n, p.pos, p.quat) == pytest.approx(0.002, abs=1e-4)
+
+
+def test_protocols_take_the_pose_parameters_and_refuse_bad_ones(tmp_path):
+    from grasp_sim.bench.protocols import load_protocol
+    from grasp_sim.errors import SceneFileError
+
+    assert load_protocol("ycb_single").scene_params == {"poses": "stable", "max_width": 0.08}
+    assert load_protocol("ycb_multi").scene_params["poses"] == "stable"
+    ur3 = load_protocol("ycb_single_ur3_rg2")
+    assert (ur3.arm, ur3.gripper) == ("ur3", "onrobot_rg2")
+    bad = tmp_path / "bad.toml"
+    bad.write_text('object_set = "ycb"\nscene = "single"\n[scene_params]\nposes = "lying"\n')
+    with pytest.raises(SceneFileError, match="'poses' must be one of \\['upright', 'stable'\\]"):
+        load_protocol(str(bad))
+    bad.write_text('object_set = "ycb"\nscene = "single"\n[scene_params]\nindex = 3\n')
+    with pytest.raises(SceneFileError, match="no parameter 'index'"):
+        load_protocol(str(bad))
