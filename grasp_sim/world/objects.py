@@ -243,10 +243,12 @@ _YCB_ALL = (
     "ycb_073_e_lego_duplo",
     "ycb_073_f_lego_duplo",
 )
-#: The YCB objects the oracle grasps in >= 90 % of ``ycb_single`` attempts (10 per object, seed 0): all but
-#: the bag of marbles (6/10 lifted; the 4 failures are all ``slipped``, "was between the pads but fell during
-#: the lift"; its collision is 33 convex pieces; why it slips was not analysed further).
-_YCB_OUT: tuple[str, ...] = ("ycb_063_a_marbles",)
+#: The YCB objects the oracle grasps in >= 90 % of ``ycb_single`` attempts (10 per object, seed 0, stable poses):
+#: all but the bag of marbles (6/10 lifted upright; the failures all ``slipped``, "was between the pads but fell
+#: during the lift"; its collision is 33 convex pieces) and the single 35 mm, 5 g marble (8/10 on ycb_single,
+#: 7/10 on ycb_single_ur3_rg2: "the jaws closed on nothing" or slipped during the lift; a light sphere squeezed
+#: off-centre is pushed out). Neither was analysed further.
+_YCB_OUT: tuple[str, ...] = ("ycb_063_a_marbles", "ycb_063_b_marbles")
 _YCB = tuple(n for n in _YCB_ALL if n not in _YCB_OUT)
 
 #: Named object sets. ``default`` is the 24 procedural objects (not the imported YCB ones: ``ycb``, ``ycb_all``).
