@@ -22,7 +22,6 @@ import math
 from functools import cache
 
 import numpy as np
-import trimesh
 
 from grasp_sim import geometry as geo
 from grasp_sim.grasping.execution import ExecutionConfig
@@ -39,6 +38,8 @@ from grasp_sim.world.scene import BinSpec
 @cache
 def surface_points(name: str, n: int = 2000) -> tuple[np.ndarray, np.ndarray]:
     """Points on the object's surface and their outward normals in its own frame, (n, 3) each, deterministic."""
+    import trimesh  # imported here: ~0.5 s, which a run of any other policy need not pay
+
     mesh = trimesh.load(get_object(name).visual_mesh, force="mesh")
     pts, faces = trimesh.sample.sample_surface_even(mesh, n, seed=0)
     return np.asarray(pts), np.asarray(mesh.face_normals)[faces]

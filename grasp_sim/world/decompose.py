@@ -21,10 +21,13 @@ import json
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:  # imported where used: ~0.5 s, and reading pieces (every world build) does not need it
+    import trimesh
 
 #: Decimal places of coordinates in the OBJ files we write (metres: 1 micrometre).
 OBJ_DECIMALS = 6
@@ -137,6 +140,8 @@ def piece_paths(collision_dir: Path, hash12: str) -> list[Path]:
 
 # ------------------------------------------------------------------------------------------ decomposition
 def _as_hull(points: NDArray) -> trimesh.Trimesh:
+    import trimesh
+
     hull = trimesh.convex.convex_hull(np.asarray(points, dtype=np.float64))
     if hull.volume < 0:
         hull.invert()
@@ -234,4 +239,6 @@ def ensure_pieces(
 
 def piece_meshes(paths: Sequence[Path]) -> list[trimesh.Trimesh]:
     """Load pieces written by :func:`ensure_pieces`."""
+    import trimesh
+
     return [trimesh.Trimesh(*read_obj(p), process=False) for p in paths]

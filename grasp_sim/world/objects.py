@@ -15,7 +15,6 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-import trimesh
 
 from grasp_sim import resources
 from grasp_sim.errors import lookup
@@ -271,6 +270,8 @@ def get_object_set(name: str) -> tuple[str, ...]:
 def _unit_mass_properties(*meshes: Path) -> tuple[float, tuple[float, ...], tuple[float, ...]]:
     """Volume (m^3), centre of mass (3,) and inertia about it per unit density (row-major 3x3) of closed
     meshes taken together (overlaps count twice)."""
+    import trimesh  # here, not at the top: importing it costs ~0.5 s, and only building a world needs it
+
     parts = [read_obj(m) for m in meshes]
     mesh = trimesh.util.concatenate([trimesh.Trimesh(v, f, process=False) for v, f in parts])
     assert isinstance(mesh, trimesh.Trimesh)  # concatenating Trimesh objects gives one Trimesh
