@@ -150,6 +150,7 @@ def main() -> None:
     ap.add_argument("--backend", choices=("process", "ray"), default="process")
     ap.add_argument("--repeat", type=int, default=1, help="runs per protocol (medians are printed)")
     ap.add_argument("--json", help="also write the numbers to this JSON file")
+    ap.add_argument("--no-floor", action="store_true", help="only the runs (e.g. to time an older checkout)")
     args = ap.parse_args()
     protocols = [p.strip() for p in args.protocols.split(",") if p.strip()]
     print(f"cores: {os.cpu_count()}, workers: {args.workers}, policy: {args.policy}, backend: {args.backend}")
@@ -162,6 +163,12 @@ def main() -> None:
     for p in protocols:
         rs = runs[p]
         best = sorted(rs, key=lambda r: r["rate"])[len(rs) // 2]  # the median run
+        if args.no_floor:
+            print(f"\n{p}: {best['attempts']} attempts ({best['lifted']} lifted) in {best['wall']:.1f} s = "
+                  f"{best['rate']:.2f} attempts/s; stage medians (ms): "
+                  + ", ".join(f"{k} {1000 * best['median'][k]:.1f}" for k in (*STAGES, "total")))
+            results[p] = {**best, "runs": [r["rate"] for r in rs]}
+            continue
         floor = measure_floor(p, args.policy)
         steps = best["simulated"] / floor["dt"]
         floor_attempt = steps * floor["step_us"] * 1e-6 + floor["capture"] + floor["inference"]
