@@ -186,3 +186,26 @@ def test_unstable_reports_nan_and_warnings(worlds):
         for i, n in enumerate(saved_n):
             d.warning[i].number = int(n)
     assert world.unstable() is None
+
+
+def _thread_env() -> dict:
+    import os
+
+    return {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+
+
+def test_pool_workers_get_one_numeric_thread_and_the_driver_keeps_its_environment(monkeypatch):
+    """Workers start with one OpenBLAS/OpenMP/MKL thread (a user's own setting is kept); the driver's environment
+    is as it was afterwards."""
+    import os
+
+    from grasp_sim.bench import runner
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.setenv("MKL_NUM_THREADS", "3")  # the user's choice
+    with runner._new_pool(1) as ex:
+        seen = runner._submit(ex, _thread_env).result()
+    assert seen == {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "3"}
+    assert "OPENBLAS_NUM_THREADS" not in os.environ and "OMP_NUM_THREADS" not in os.environ
+    assert os.environ["MKL_NUM_THREADS"] == "3"

@@ -79,7 +79,11 @@ def run_ray(
     crash_records = crash_records or _crash_records
     started_here = False
     if not ray.is_initialized():
-        env = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+        from grasp_sim.bench.runner import WORKER_THREAD_ENV
+
+        # one numeric-library thread per actor, as in the process pool (keys set by the user are kept)
+        env = {**{k: os.environ.get(k, v) for k, v in WORKER_THREAD_ENV.items()},
+               "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}  # fmt: skip
         try:
             if address is None:
                 ray.init(

@@ -825,6 +825,32 @@ def _round_order(protocol: Protocol) -> list[int]:
     return list(range(protocol.n_rounds))
 
 
+#: The numeric libraries' thread pools in each pool worker: one thread, unless the user's environment says
+#: otherwise. Each worker is one process on one core; with OpenBLAS's default (a thread per core) two workers
+#: on two cores ran 3.8-4.1 attempts/s in ``clutter``, with one thread each 5.2-5.3 (benchmarks, README).
+WORKER_THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+@contextmanager
+def _worker_thread_env():
+    """:data:`WORKER_THREAD_ENV` in ``os.environ`` (keys the user set are kept) while worker processes are spawned
+    (a spawned process reads its environment as it starts, before it imports numpy), then as it was."""
+    added = [k for k in WORKER_THREAD_ENV if k not in os.environ]
+    for k in added:
+        os.environ[k] = WORKER_THREAD_ENV[k]
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
+def _submit(ex: ProcessPoolExecutor, fn, *args):
+    """``ex.submit(fn, *args)``; a submit is where the pool spawns its processes (one per submit, up to its size)."""
+    with _worker_thread_env():
+        return ex.submit(fn, *args)
+
+
 def _new_pool(workers: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_worker_init)
 
@@ -873,9 +899,9 @@ def _start_pool_with_check(
     identity_kw = dict(refine=refine, workers=workers, backend="process", attempt_timeout=attempt_timeout)
     pool = _new_pool(workers)
     try:
-        fut = pool.submit(_pool_check, protocol, policy, kw, blob, identity_kw, check)
+        fut = _submit(pool, _pool_check, protocol, policy, kw, blob, identity_kw, check)
         for _ in range(workers - 1):
-            pool.submit(_pool_warm, protocol, policy, kw, blob)
+            _submit(pool, _pool_warm, protocol, policy, kw, blob)
         try:
             identity, trained = fut.result()
         except UnknownNameError as e:
@@ -924,7 +950,7 @@ def _run_pool(tasks: list[RoundTask], workers: int, sink, first: ProcessPoolExec
             while (queue or running) and not broken:
                 while queue and len(running) < workers:
                     t = queue.pop(0)
-                    running[ex.submit(run_round, t)] = t
+                    running[_submit(ex, run_round, t)] = t
                 done, _ = wait(running, return_when=FIRST_COMPLETED)
                 for f in done:
                     try:
@@ -944,7 +970,7 @@ def _run_pool(tasks: list[RoundTask], workers: int, sink, first: ProcessPoolExec
         for t in suspects:
             with ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_worker_init) as solo:
                 try:
-                    sink(solo.submit(run_round, t).result())
+                    sink(_submit(solo, run_round, t).result())
                 except BrokenProcessPool:
                     sink(_crash_records(t, "the worker process died twice while running this round"))
 
