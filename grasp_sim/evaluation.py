@@ -67,6 +67,16 @@ class Evaluation:
     def report_markdown(self) -> str:
         return render_markdown(self.report)
 
+    def __repr__(self) -> str:
+        """One line: what was measured and the verdict (the records themselves would fill a screen)."""
+        ok, n = sum(r.outcome.lifted for r in self.records), len(self.records)
+        rate = f"{ok}/{n} lifted = {100.0 * ok / n:.1f}%" if n else "no attempts"
+        ident = self.identity or {}
+        return (
+            f"Evaluation(protocol={ident.get('protocol')!r}, policy={ident.get('policy')!r}, "
+            f"key={ident.get('policy_key')!r}, refine={ident.get('refine')}, {rate}, out='{self.out}')"
+        )
+
     def to_pandas(self):
         """One row per attempt (protocol, round, attempt, seed, object, lifted, placed, reason, message, grasp
         fields, timings) as a ``pandas.DataFrame``; needs pandas."""

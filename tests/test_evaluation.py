@@ -50,6 +50,11 @@ def test_a_module_spec_pair_is_a_refined_network_policy_with_its_weights_named(t
     assert ev.identity["refine"] is True and by_path.identity["refine"] is True  # networks refine by default
     assert ev.identity["policy_key"].startswith("network@params-sha256:")
     assert _outcomes(ev) == _outcomes(by_path)
+    ok = sum(r.outcome.lifted for r in ev.records)
+    line = repr(ev)  # one line naming what was measured, not the records
+    assert "\n" not in line and len(line) < 400, line
+    assert "protocol='ci_single'" in line and ev.identity["policy_key"] in line
+    assert f"{ok}/{len(ev.records)} lifted" in line
 
 
 class _Unpicklable(HeuristicPolicy):
