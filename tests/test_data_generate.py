@@ -83,6 +83,16 @@ def test_generated_labels_lift_their_objects_and_the_run_resumes(tmp_path):
     assert s["this_run"]["images"] == 1 and s["samples"] == 3
     assert s["verified"] == s["labels"] > 0  # verify=1: every label was executed
     assert s["label_precision"] >= 0.7, s["verified_failures"]
+    per = s["labels_per_object"]  # one object per single scene: each shown once, its labels counted on it
+    metas_all = [json.loads((out / f"{i:06d}_meta.json").read_text()) for i in range(3)]
+    for m in metas_all:
+        (name,) = m["scene"]["objects"]
+        assert per[name]["images"] >= 1
+    assert sum(c["labels"] for c in per.values()) == s["labels"]
+    assert sum(c["verified_lifted"] for c in per.values()) == s["verified_lifted"]
+    for name, c in per.items():
+        assert c["labels_per_image"] == pytest.approx(c["labels"] / c["images"])
+        assert (name in s["under_labelled"]["objects"]) == (c["labels_per_image"] < s["under_labelled"]["floor"])
     split = read_split(out)
     assert sorted(split.objects) == ["000000", "000001", "000002"]
     src = GeneratedSource(out, None)
@@ -144,3 +154,20 @@ def test_dataset_cli_takes_an_object_set_and_refuses_an_unknown_one(tmp_path, ca
 
     assert main(["dataset", "--scenes", "1", "--out", str(tmp_path / "d"), "--object-set", "ycbb", "--quiet"]) == 2
     assert "unknown object set 'ycbb'" in capsys.readouterr().err and not (tmp_path / "d").exists()
+
+
+def test_label_counts_per_object_name_the_under_labelled_types():
+    from grasp_sim.data.generate import LABEL_FLOOR, label_counts_per_object
+
+    def lab(obj, lifted=None):
+        return {"object": obj, "verified": None if lifted is None else {"lifted": lifted, "reason": None}}
+
+    metas = [
+        {"scene": {"objects": ["mug", "box"]}, "labels": [lab("box", True), lab("box", False), lab("box")]},
+        {"scene": {"objects": ["mug"]}, "labels": [lab("mug", True)]},
+    ]
+    per = label_counts_per_object(metas)
+    assert per["box"] == {"images": 1, "labels": 3, "verified": 2, "verified_lifted": 1,
+                          "labels_per_image": 3.0, "precision": 0.5}  # fmt: skip
+    assert per["mug"]["images"] == 2 and per["mug"]["labels_per_image"] == 0.5 and per["mug"]["precision"] == 1.0
+    assert [o for o, c in per.items() if c["labels_per_image"] < LABEL_FLOOR] == ["mug"]

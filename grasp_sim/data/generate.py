@@ -339,6 +339,7 @@ def generate_dataset(
             v = lab["verified"]
             if v is not None and not v["lifted"]:
                 reasons[v["reason"]] = reasons.get(v["reason"], 0) + 1
+    per_object = label_counts_per_object(metas)
     summary = {
         "settings": settings,
         "complete": True,
@@ -358,9 +359,37 @@ def generate_dataset(
             for scheme in ("image_wise", "object_wise")
         },
         "held_out_objects": held_out,
+        "labels_per_object": per_object,
+        # object types shown but labelled less than LABEL_FLOOR times per image they appear in
+        "under_labelled": {"floor": LABEL_FLOOR, "objects": sorted(
+            o for o, c in per_object.items() if c["labels_per_image"] < LABEL_FLOOR)},  # fmt: skip
     }
     manifest.write_text(json.dumps(summary, indent=1) + "\n")
     return summary
+
+
+#: Labels per image an object type should get where it appears; types below it are listed as ``under_labelled``
+#: in ``dataset.json`` (a network cannot learn to grasp what the labels never show).
+LABEL_FLOOR = 1.0
+
+
+def label_counts_per_object(metas: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per object type over the samples' metadata: images it appears in, labels on it, labels per image, and
+    the verified labels with how many of them lifted it (precision None when none was verified)."""
+    out: dict[str, dict[str, Any]] = {}
+    for m in metas:
+        for o in m["scene"]["objects"]:
+            out.setdefault(o, {"images": 0, "labels": 0, "verified": 0, "verified_lifted": 0})["images"] += 1
+        for lab in m["labels"]:
+            c = out.setdefault(lab["object"], {"images": 0, "labels": 0, "verified": 0, "verified_lifted": 0})
+            c["labels"] += 1
+            if lab["verified"] is not None:
+                c["verified"] += 1
+                c["verified_lifted"] += bool(lab["verified"]["lifted"])
+    for c in out.values():
+        c["labels_per_image"] = c["labels"] / c["images"] if c["images"] else 0.0
+        c["precision"] = c["verified_lifted"] / c["verified"] if c["verified"] else None
+    return dict(sorted(out.items()))
 
 
 def _split(metas: list[dict[str, Any]], rng: np.random.Generator):
