@@ -122,6 +122,17 @@ def round_seed(protocol_seed: int, round_index: int) -> int:
 _WORKER: dict[str, Any] = {}
 
 
+def _unknown_in_workers(e: Exception):
+    """The :class:`ConfigurationError` for a policy name the spawned workers do not know (``e``: their error)."""
+    from grasp_sim.errors import ConfigurationError
+
+    return ConfigurationError(
+        f"{e} — in a worker process: workers are started with spawn and import only modules, so a policy "
+        "registered at run time in the driver (a notebook, a script's __main__) is unknown there; "
+        "register it in an importable module or name it as package.module:factory"
+    )
+
+
 def _worker_state(
     protocol: Protocol,
     policy: str,
@@ -132,7 +143,7 @@ def _worker_state(
 ) -> dict[str, Any]:
     """This process's world (kept while the scene configuration stays the same, across runs) and policy (built
     afresh for every run: ``run_id`` differs, so no state of one run's policy leaks into another's)."""
-    from grasp_sim.errors import ConfigurationError, UnknownNameError
+    from grasp_sim.errors import UnknownNameError
 
     pkey = (policy, policy_kwargs, run_id)
     if _WORKER.get("pkey") != pkey:
@@ -144,11 +155,7 @@ def _worker_state(
 
             if multiprocessing.parent_process() is None:
                 raise
-            raise ConfigurationError(
-                f"{e} — in a worker process: workers are started with spawn and import only modules, so a policy "
-                "registered at run time in the driver (a notebook, a script's __main__) is unknown there; "
-                "register it in an importable module or name it as package.module:factory"
-            ) from e
+            raise _unknown_in_workers(e) from e
         _WORKER["pkey"] = pkey
     wkey = (protocol.scene_config(), protocol.noise)
     if _WORKER.get("wkey") != wkey:
@@ -911,11 +918,7 @@ def _start_pool_with_check(
                     preflight(protocol, policy, kw, attempt_timeout, prebuilt=pol)
                 finally:
                     release_worker_state()
-            raise ConfigurationError(
-                f"{e} — in a worker process: workers are started with spawn and import only modules, so a policy "
-                "registered at run time in the driver (a notebook, a script's __main__) is unknown there; "
-                "register it in an importable module or name it as package.module:factory"
-            ) from e
+            raise _unknown_in_workers(e) from e
         except BrokenProcessPool as e:
             raise ConfigurationError(
                 f"policy {policy!r}: the worker process died while building the policy or running the check "
