@@ -91,7 +91,7 @@ def measure_floor(protocol_name: str, policy_name: str, rounds: int = 3, reps: i
     st = runner._worker_state(pr, policy_name, (), "floor")
     world, executor, policy = st["world"], st["executor"], st["policy"]
     refine = runner.default_refine(policy_name)
-    wants_rgb = "rgb" in getattr(policy, "modalities", ("rgb", "depth"))
+    wants_rgb = runner.reads_colour(policy)
     step_us, capture_s, infer_s = [], [], []
     for k in range(rounds):
         r = k * pr.attempts_per_object if pr.scene == "single" else k

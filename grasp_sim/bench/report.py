@@ -310,31 +310,27 @@ SIMULATED = "simulated"
 def simulated_seconds(records: Iterable[AttemptRecord]) -> dict[str, float] | None:
     """Median and 90th percentile of the simulated (MuJoCo) seconds per attempt, or None when no record has
     them (records written before they were recorded)."""
+    v = [float(r.timings[SIMULATED]) for r in _unique(records) if SIMULATED in (r.timings or {})]
+    return _median_p90(v) if v else None
+
+
+def _median_p90(values: Sequence[float]) -> dict[str, float]:
+    """``{"median", "p90", "n"}`` of a non-empty list of numbers."""
     import numpy as np
 
-    v = [float(r.timings[SIMULATED]) for r in _unique(records) if SIMULATED in (r.timings or {})]
-    if not v:
-        return None
-    a = np.asarray(v)
+    a = np.asarray(values, dtype=float)
     return {"median": float(np.median(a)), "p90": float(np.percentile(a, 90)), "n": int(a.size)}
 
 
 def stage_latency(records: Iterable[AttemptRecord]) -> dict[str, dict[str, float]]:
     """Median and 90th percentile of each stage's seconds per attempt (attempts that recorded the stage;
     ``inference`` is the policy's predict plus selection, refinement and deprojection)."""
-    import numpy as np
-
     per: dict[str, list[float]] = defaultdict(list)
     for r in _unique(records):
         for k, v in (r.timings or {}).items():
             if k != SIMULATED and isinstance(v, (int, float)) and v == v:
                 per[k].append(float(v))
-    out = {}
-    for k in [*STAGES, *sorted(set(per) - set(STAGES))]:
-        if per.get(k):
-            a = np.asarray(per[k])
-            out[k] = {"median": float(np.median(a)), "p90": float(np.percentile(a, 90)), "n": int(a.size)}
-    return out
+    return {k: _median_p90(per[k]) for k in [*STAGES, *sorted(set(per) - set(STAGES))] if per.get(k)}
 
 
 def failure_breakdown(records: Iterable[AttemptRecord]) -> list[FailureRow]:

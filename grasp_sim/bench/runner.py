@@ -217,6 +217,11 @@ def _grasp_dict(planned) -> dict[str, Any] | None:
     return out
 
 
+def reads_colour(policy) -> bool:
+    """Whether the policy's ``modalities`` include ``"rgb"`` (a policy object without them is taken to read it)."""
+    return "rgb" in getattr(policy, "modalities", ("rgb", "depth"))
+
+
 def policy_observation(world, rgbd, gripper, ground_truth: bool = False):
     """What a policy sees of one capture: the image, the table height, the workspace, the gripper's stroke, and
     the world itself only for policies that declare ``uses_ground_truth`` (the runner, preflight and the
@@ -293,7 +298,7 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
         "appearance": pr.appearance.to_dict(),
     }
     max_attempts = 1 if pr.scene == "single" else pr.max_attempts
-    wants_rgb = "rgb" in getattr(policy, "modalities", ("rgb", "depth"))
+    wants_rgb = reads_colour(policy)
     video = VideoWriter(world, task.video_path) if task.video_path else None
     executor.frame_callback = video.frame if video else None
     records: list[dict[str, Any]] = []
