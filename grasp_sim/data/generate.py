@@ -34,6 +34,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections import defaultdict
 from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import MISSING, asdict, dataclass, field, fields
@@ -376,12 +377,13 @@ LABEL_FLOOR = 1.0
 def label_counts_per_object(metas: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """Per object type over the samples' metadata: images it appears in, labels on it, labels per image, and
     the verified labels with how many of them lifted it (precision None when none was verified)."""
-    out: dict[str, dict[str, Any]] = {}
+    out: dict[str, dict[str, Any]] = defaultdict(lambda: {"images": 0, "labels": 0, "verified": 0,
+                                                          "verified_lifted": 0})  # fmt: skip
     for m in metas:
         for o in m["scene"]["objects"]:
-            out.setdefault(o, {"images": 0, "labels": 0, "verified": 0, "verified_lifted": 0})["images"] += 1
+            out[o]["images"] += 1
         for lab in m["labels"]:
-            c = out.setdefault(lab["object"], {"images": 0, "labels": 0, "verified": 0, "verified_lifted": 0})
+            c = out[lab["object"]]
             c["labels"] += 1
             if lab["verified"] is not None:
                 c["verified"] += 1
