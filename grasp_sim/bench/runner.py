@@ -742,12 +742,15 @@ def run_protocol(
         raise OutputExistsError(f"{path} exists: pass --resume to continue it, or choose another --out")
     policy, blob = policy_source(policy, policy_kwargs)
     kw = tuple(sorted((policy_kwargs or {}).items()))
+    import uuid
+
+    run_id = uuid.uuid4().hex  # the rounds' policy is a fresh one: the check's call leaves no state behind
     pool = None
     if backend == "process" and workers > 1:
         # The pool starts first and its workers do the start-up (imports, model, renderer, the policy) while
         # the check runs in one of them: the driver builds nothing, and the check's world is the worker's.
         pool, identity, trained = _start_pool_with_check(
-            protocol, policy, kw, blob, workers, refine=refine, attempt_timeout=attempt_timeout, check=check
+            protocol, policy, kw, blob, workers, run_id, refine=refine, attempt_timeout=attempt_timeout, check=check
         )
     else:
         pol = build_policy(policy, dict(kw), blob)  # a ConfigurationError when it cannot be built
@@ -773,9 +776,6 @@ def run_protocol(
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
         raise
-    import uuid
-
-    run_id = uuid.uuid4().hex  # the rounds' policy is a fresh one: the check's call leaves no state behind
     write_run_json(out_dir, identity)
     done_rounds: set[int] = set()
     if path.exists():
@@ -881,11 +881,12 @@ def _pool_check(
     return identity, getattr(pol, "trained", True) is not False
 
 
-def _pool_warm(protocol: Protocol, policy: str, kw: tuple, blob: bytes | None) -> None:
-    """In a pool worker: build this process's world and a policy before the first round (start-up overlapped with
-    the check). A failure here is left to the check, which reports it, and to the rounds, which meet it again."""
+def _pool_warm(protocol: Protocol, policy: str, kw: tuple, blob: bytes | None, run_id: str) -> None:
+    """In a pool worker: build this process's world and the run's policy (``run_id``: built fresh and unused, so
+    the rounds keep it) before the first round, overlapped with the check. A failure here is left to the check,
+    which reports it, and to the rounds, which meet it again."""
     try:
-        _worker_state(protocol, policy, kw, "warm-up", blob=blob)
+        _worker_state(protocol, policy, kw, run_id, blob=blob)
     except Exception:
         pass
 
@@ -896,6 +897,7 @@ def _start_pool_with_check(
     kw: tuple,
     blob: bytes | None,
     workers: int,
+    run_id: str,
     *,
     refine: bool,
     attempt_timeout: float | None,
@@ -913,7 +915,7 @@ def _start_pool_with_check(
     try:
         fut = _submit(pool, _pool_check, protocol, policy, kw, blob, identity_kw, check)
         for _ in range(workers - 1):
-            _submit(pool, _pool_warm, protocol, policy, kw, blob)
+            _submit(pool, _pool_warm, protocol, policy, kw, blob, run_id)
         try:
             identity, trained = fut.result()
         except UnknownNameError as e:
