@@ -12,6 +12,7 @@ import pytest
 from grasp_sim.grasping import depth as depth_mod
 from grasp_sim.grasping.depth import capture_height_map, workspace_mask
 from grasp_sim.grasping.depth import height_map as real_height_map  # bound before any test counts the calls
+from grasp_sim.policies.heuristic import HeuristicPolicy
 from grasp_sim.world.objects import get_object_set
 from grasp_sim.world.scene import SceneConfig
 from grasp_sim.world.world import Placement, World
@@ -209,3 +210,35 @@ def test_pool_workers_get_one_numeric_thread_and_the_driver_keeps_its_environmen
     assert seen == {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "3"}
     assert "OPENBLAS_NUM_THREADS" not in os.environ and "OMP_NUM_THREADS" not in os.environ
     assert os.environ["MKL_NUM_THREADS"] == "3"
+
+
+class ColourLiar(HeuristicPolicy):
+    """Declares ``("depth",)`` (the heuristic's modalities) but reads colour in ``predict``; module level, so it
+    pickles."""
+
+    name = "colour_liar"
+
+    def predict(self, obs):
+        obs.rgbd.rgb.mean()  # None for a depth-only policy: TypeError
+        return super().predict(obs)
+
+
+def test_a_policy_sees_its_declared_capture_whatever_the_figures(tmp_path):
+    """The check captures as the rounds do, so a depth-only policy that reads colour is stopped before any round,
+    with the modalities named; without the check it fails on every attempt alike, figures on or off (a figure's
+    colour is not handed to a policy that did not declare it)."""
+    from grasp_sim.bench.protocols import parse_protocol
+    from grasp_sim.bench.runner import run_protocol
+    from grasp_sim.errors import ConfigurationError
+
+    pr = parse_protocol({"name": "liar", "scene": "single", "objects": ["soda_can", "box"], "attempts_per_object": 2})
+    with pytest.raises(ConfigurationError, match=r"modalities are \('depth',\).*rgb is None"):
+        run_protocol(pr, ColourLiar(), tmp_path / "checked", workers=1, progress=False, figures=0)
+    runs = [
+        run_protocol(pr, ColourLiar(), tmp_path / f"fig{n}", workers=1, progress=False, figures=n, check=False)
+        for n in (0, 4)
+    ]
+    for s in runs:
+        assert len(s.records) == 4
+        assert all(r.outcome.reason == "policy_error" and "NoneType" in r.outcome.message for r in s.records)
+    assert (tmp_path / "fig4" / "figures").is_dir()  # the figure round did render colour, for its figure

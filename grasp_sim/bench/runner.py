@@ -222,6 +222,14 @@ def reads_colour(policy) -> bool:
     return "rgb" in getattr(policy, "modalities", ("rgb", "depth"))
 
 
+def as_declared(rgbd, wants_rgb: bool):
+    """The capture as the policy declared it: without colour when it does not read colour, also when this
+    capture rendered colour for a figure (so what a policy sees never depends on ``--figures``)."""
+    if wants_rgb or rgbd.rgb is None:
+        return rgbd
+    return dataclasses.replace(rgbd, rgb=None)
+
+
 def policy_observation(world, rgbd, gripper, ground_truth: bool = False):
     """What a policy sees of one capture: the image, the table height, the workspace, the gripper's stroke, and
     the world itself only for policies that declare ``uses_ground_truth`` (the runner, preflight and the
@@ -320,7 +328,8 @@ def run_round(task: RoundTask) -> list[dict[str, Any]]:
         # policy show what it saw: depth and maps)
         rgbd = world.capture(rng, rgb=wants_rgb or bool(task.figure_dir and attempt == 0))
         timings["render"] = time.perf_counter() - t0
-        obs = policy_observation(world, rgbd, st["gripper"], ground_truth=policy.uses_ground_truth)
+        obs = policy_observation(world, as_declared(rgbd, wants_rgb), st["gripper"],
+                                 ground_truth=policy.uses_ground_truth)  # fmt: skip
         outcome: Outcome | None = None
         stage = "predict"
         t0 = time.perf_counter()
@@ -554,7 +563,8 @@ def preflight(
     plan = plan_round(protocol, world, rng, 0)
     world.reset(list(plan.placements))
     world.settle(max_time=plan.settle_time)
-    rgbd = world.capture(rng)
+    wants_rgb = reads_colour(pol)
+    rgbd = world.capture(rng, rgb=wants_rgb)  # as the rounds capture for this policy
     obs = policy_observation(world, rgbd, st["gripper"], ground_truth=pol.uses_ground_truth)
     where = f"policy {policy!r} on the first capture of {protocol.name} round 0 (a check before any round)"
     t0 = time.perf_counter()
@@ -568,7 +578,11 @@ def preflight(
     except AttemptFailure:  # e.g. the oracle finds no IK solution for round 0's objects: a fine answer
         return {"output": "attempt failure", "seconds": time.perf_counter() - t0}
     except Exception as e:
-        raise ConfigurationError(f"{where}: predict() raised {type(e).__name__}: {e}") from e
+        hint = "" if wants_rgb else (
+            f" (its modalities are {tuple(pol.modalities)!r}: its captures have no colour, obs.rgbd.rgb is None; "
+            "declare \"rgb\" in modalities to get it)"
+        )  # fmt: skip
+        raise ConfigurationError(f"{where}: predict() raised {type(e).__name__}: {e}{hint}") from e
     try:
         if isinstance(output, GraspMaps):
             validate_maps(output)
