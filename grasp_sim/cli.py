@@ -355,6 +355,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     cfg = GenerateConfig(
         scenes=args.scenes, seed=args.seed, arm=args.arm, gripper=args.gripper, camera=args.camera,
         mix=args.mix, verify=args.verify, object_set=args.object_set, poses=args.poses,
+        appearance=args.appearance, appearance_block=args.appearance_block,
     )
     _warn_if_oversubscribed(args.workers)
     s = generate_dataset(cfg, args.out, workers=args.workers, resume=args.resume, progress=not args.quiet)
@@ -790,6 +791,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--poses", choices=("upright", "stable"), default="upright",
         help="single/multi scenes: objects upright, or in their stable resting poses (imported objects)",
     )
+    ds.add_argument(
+        "--appearance", default="varied",
+        help="table and lighting: 'varied' (a new random look every --appearance-block scenes, the default) or a "
+        "named appearance for all scenes (wood_soft: sim_v1's; see 'catalog')",
+    )
+    ds.add_argument("--appearance-block", type=_positive_int, default=20, help="scenes per look with 'varied'")
     ds.add_argument("--resume", action="store_true")
     ds.add_argument("--quiet", action="store_true")
     ds.set_defaults(fn=cmd_dataset)

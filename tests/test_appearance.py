@@ -175,7 +175,7 @@ def test_the_default_is_the_plain_table_and_the_dataset_generator_pins_its_own()
     assert Appearance() == APPEARANCES["default"] == APPEARANCES["plain"] == Appearance("cornell_white", "soft", 0)
     assert SceneConfig().appearance == Appearance()
     assert APPEARANCES[DATASET_APPEARANCE_NAME] == Appearance("wood", "soft", 0)
-    world = _state(GenerateConfig(scenes=1))["world"]
+    world = _state(GenerateConfig(scenes=1, appearance=DATASET_APPEARANCE_NAME))["world"]
     assert world.sm.config.appearance == Appearance("wood", "soft", 0)
     # a protocol file of one's own without [appearance] gets the plain table, and says so in its settings
     p = parse_protocol({"scene": "single", "objects": ["box"]})

@@ -171,3 +171,130 @@ def test_label_counts_per_object_name_the_under_labelled_types():
                           "labels_per_image": 3.0, "precision": 0.5}  # fmt: skip
     assert per["mug"]["images"] == 2 and per["mug"]["labels_per_image"] == 0.5 and per["mug"]["precision"] == 1.0
     assert [o for o, c in per.items() if c["labels_per_image"] < LABEL_FLOOR] == ["mug"]
+
+
+def test_solid_intervals_count_depth_and_merge_narrow_gaps():
+    from grasp_sim.data.labeller import merge_gaps, solid_intervals
+
+    inf = math.inf
+    # a wall (1..2), an overlapping part inside it (1.5..2.5 → one stretch 1..2.5), a gap of 0.5, a wall 3..4
+    t = np.array([1.0, 1.5, 2.0, 2.5, 3.0, 4.0, inf])
+    f = np.array([0, 1, 2, 3, 4, 5, -1])
+    e = np.array([True, True, False, False, True, False, False])
+    s = solid_intervals(t, f, e)
+    assert s == [(1.0, 2.5, 0, 3), (3.0, 4.0, 4, 5)]
+    assert merge_gaps(s, 0.4) == s  # a finger fits into the 0.5 gap
+    assert merge_gaps(s, 0.6) == [(1.0, 4.0, 0, 5)]  # it does not: the jaws close on both as one
+    # an exit with no open entry (a mesh not quite closed) is skipped
+    assert solid_intervals(np.array([0.5, 1.0, 2.0]), np.array([7, 0, 2]), np.array([False, True, False])) == [
+        (1.0, 2.0, 0, 2)
+    ]
+
+
+@pytest.fixture(scope="module")
+def hard_scene():
+    w = World(SceneConfig(objects=("mug", "adv_c6")), noise="none")
+    yield w
+    w.close()
+
+
+def _labels_of(w, index, seed, stats=None):
+    g = get_gripper("robotiq_2f85")
+    plan = plan_scene("single", w.sm.object_names, w.sm.layout, np.random.default_rng(4), index=index)
+    w.reset(list(plan.placements))
+    w.settle(max_time=1.0)
+    rgbd = w.capture()
+    hm = height_map(rgbd.depth, rgbd.K, rgbd.T_world_cam)
+    mesh = object_mesh_world(w.model, w.data, w.sm.object_bodies[index])
+    labs = label_object(mesh, index, hm, rgbd.K, rgbd.T_world_cam, stroke=g.stroke, pad_width=g.pad_width,
+                        pad_length=g.pad_length, finger_depth=g.finger_depth, rng=np.random.default_rng(seed),
+                        stats=stats)  # fmt: skip
+    return mesh, labs, g
+
+
+def test_a_mug_is_labelled_across_its_wall_and_its_handle(hard_scene):
+    """The 82 mm mug does not fit the 85 mm stroke with 10 mm clearance across its body, so its labels close on
+    the 5 mm wall (TCP 36-41 mm from the axis, width 5 mm up to an oblique cut's ~8 mm) or across the handle's
+    12 mm tube (beyond the wall, width 9-13 mm); before the labeller cut lines into solid stretches it found
+    ~1 label per image on mugs."""
+    wall = handle = 0
+    for seed in range(3):
+        stats: dict[str, int] = {}
+        mesh, labs, g = _labels_of(hard_scene, 0, seed, stats)
+        top = mesh.vertices[mesh.vertices[:, 2] > mesh.vertices[:, 2].max() - 1e-3]  # the rim: body only
+        axis = top[:, :2].mean(axis=0)
+        assert len(labs) >= 10
+        for lab in labs:
+            r = float(np.linalg.norm(np.array(lab.position[:2]) - axis))
+            assert lab.width + 0.01 <= g.stroke
+            if 0.034 <= r <= 0.043:
+                wall += 1
+                assert 0.0045 <= lab.width <= 0.012, (r, lab.width)
+            elif r >= 0.046:
+                handle += 1
+                assert 0.008 <= lab.width <= 0.014, (r, lab.width)
+            else:
+                raise AssertionError(f"a label {r * 1000:.1f} mm from the axis is on neither wall nor handle")
+        assert stats["candidates"] >= 300 and stats["accepted"] >= len(labs)
+        assert sum(stats[k] for k in ("steep_normal", "width", "fingers")) > 0  # the checks reject points
+    assert wall >= 60 and handle >= 3, (wall, handle)
+
+
+def test_the_adversarial_c6_gets_labels(hard_scene):
+    """adv_c6 (19 labels in 2,000 images before) is sampled again while it has fewer than min_labels."""
+    from grasp_sim.data.labeller import LabelConfig
+
+    found = 0
+    for seed in range(3):
+        stats: dict[str, int] = {}
+        _, labs, _ = _labels_of(hard_scene, 1, seed, stats)
+        found += len(labs)
+        # resampled: more than one round of points was tried, since one round gives fewer than min_labels
+        assert stats["candidates"] > LabelConfig().samples_per_object
+    assert found >= 3
+
+
+def test_varied_appearance_is_drawn_per_block_recorded_and_counted(tmp_path):
+    """``appearance="varied"`` gives each block of scenes its own table and lighting (seeded by the dataset seed
+    and the block), records it per sample and counts the presets in dataset.json; a named one is fixed."""
+    from grasp_sim.data.generate import VARIED_LIGHTING, VARIED_TABLES, scene_appearance
+    from grasp_sim.errors import ConfigurationError
+    from grasp_sim.world.appearance import APPEARANCES
+
+    cfg = GenerateConfig(scenes=4, seed=3, mix={"single": 1.0}, verify=0.0, appearance_block=2)
+    looks = [scene_appearance(cfg, i) for i in range(200)]
+    assert looks[0] == looks[1] and looks[2] == looks[3]  # one look per block
+    assert len({a for a in looks}) > 60  # ... and a new one per block (random presets have their own seed)
+    tables = [a.table for a in looks[::2]]
+    for name, w in VARIED_TABLES.items():  # 100 blocks: each preset near its weight (binomial, ±4.5 sd)
+        assert abs(tables.count(name) - 100 * w) <= 4.5 * math.sqrt(100 * w * (1 - w)), (name, tables.count(name))
+    assert {a.lighting for a in looks} == set(VARIED_LIGHTING)
+    assert scene_appearance(GenerateConfig(scenes=1, seed=4), 0) != scene_appearance(GenerateConfig(scenes=1), 0)
+    assert scene_appearance(GenerateConfig(scenes=1, appearance="plain"), 57) == APPEARANCES["plain"]
+    with pytest.raises(ConfigurationError, match="appearance"):
+        GenerateConfig(scenes=1, appearance="marble")
+
+    s = generate_dataset(cfg, tmp_path / "v", progress=False)
+    metas = [json.loads((tmp_path / "v" / f"{i:06d}_meta.json").read_text()) for i in range(4)]
+    for i, m in enumerate(metas):
+        assert m["scene"]["appearance"] == looks[i].to_dict()
+    counts = s["appearances"]
+    assert sum(counts["table"].values()) == sum(counts["lighting"].values()) == 4
+    assert counts["table"].get(looks[0].table, 0) >= 2
+    # the pixels differ where the tables differ (the two blocks' images of the table)
+    from PIL import Image
+
+    a = np.asarray(Image.open(tmp_path / "v" / "000000_RGB.png"), float)
+    b = np.asarray(Image.open(tmp_path / "v" / "000002_RGB.png"), float)
+    if looks[0] != looks[2]:
+        assert np.abs(a[:20, :20] - b[:20, :20]).mean() > 1.0  # a corner: table, not object
+    # resuming with another appearance setting is refused; a dataset.json without one is sim_v1's wood_soft
+    with pytest.raises(ConfigurationError, match="appearance"):
+        generate_dataset(GenerateConfig(**{**cfg.__dict__, "appearance": "wood_soft"}), tmp_path / "v", resume=True,
+                         progress=False)  # fmt: skip
+    man = json.loads((tmp_path / "v" / "dataset.json").read_text())
+    for k in ("appearance", "appearance_block"):
+        man["settings"].pop(k)
+    (tmp_path / "v" / "dataset.json").write_text(json.dumps(man))
+    with pytest.raises(ConfigurationError, match="appearance"):
+        generate_dataset(cfg, tmp_path / "v", resume=True, progress=False)

@@ -13,11 +13,15 @@ and ``split.json`` (image-wise and object-wise train/val/test) and ``dataset.jso
 second, label precision) at the end. Ids are ``000000``, ``000001``, ...; a sample whose ``_meta.json`` exists is
 complete (it is written last), so an interrupted run resumes with ``--resume`` and writes only the rest.
 
-Scenes: ``single`` / ``multi`` (3–6 objects, separated) / ``clutter`` (8–12 dropped) drawn by ``--mix``; each scene
-gets random object colours, random light intensity and direction, a camera height jittered by ±``height_jitter``
-about the preset's (the network learns the small scale range it will meet; inference still crops at its declared
-scale), and a random depth-noise model for the stereo depth. Images are square crops of the camera frame over the
-workspace (``crop`` pixels, default 416: the UR5 workspace plus margin at 1.13 mm/px), at native resolution.
+Scenes: ``single`` / ``multi`` (3–6 objects, separated) / ``clutter`` (8–12 dropped) drawn by ``--mix``. The table
+and lighting (``--appearance``): ``varied`` by default — every block of ``appearance_block`` (20) scenes gets a
+table preset (cornell_white 20 %, wood 20 %, a seeded random colour and pattern 60 %) and a lighting preset
+(soft 35 %, overhead 25 %, 1–3 random lights 40 %), recorded per sample and counted in ``dataset.json``; or one named
+appearance for all (``wood_soft``: sim_v1's). On top, each scene gets random object colours, random light intensity
+and direction, a camera height jittered by ±``height_jitter`` about the preset's (the network learns the small scale
+range it will meet; inference still crops at its declared scale), and a random depth-noise model for the stereo
+depth. Images are square crops of the camera frame over the workspace (``crop`` pixels, default 416: the UR5
+workspace plus margin at 1.13 mm/px), at native resolution.
 
 Labels (:mod:`grasp_sim.data.labeller`): antipodal contacts within the friction cone on the object meshes, the
 open gripper checked against the scene. Each label becomes a rectangle: centre and angle projected from the TCP
@@ -32,6 +36,7 @@ the share of executed labels that lifted their object.
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from collections import defaultdict
@@ -47,10 +52,17 @@ import numpy as np
 from grasp_sim.errors import ConfigurationError, OutputExistsError
 
 SCENE_MIX = {"single": 0.4, "multi": 0.3, "clutter": 0.3}
-#: The table and lighting of generated datasets (object colours, lights and camera height are randomised on top):
-#: the wood table under soft light, which ``sim_v1`` and the shipped networks were made with. Pinned here so the
-#: benchmark's default appearance (the plain table) does not change what the generator renders.
+#: The fixed table and lighting of ``sim_v1`` and the shipped networks (``--appearance wood_soft``): the wood table
+#: under soft light. Pinned here by name, so the benchmark's default appearance (the plain table) does not change
+#: what the generator renders; a dataset.json without an ``appearance`` setting was made with it.
 DATASET_APPEARANCE_NAME = "wood_soft"
+#: ``--appearance varied`` (the default): each block of ``appearance_block`` scenes gets its own table and lighting,
+#: drawn with these weights from the presets of :mod:`grasp_sim.world.appearance` (a ``"random"`` preset with a
+#: seed of its own per block), so no network learns one texture and the benchmark's plain table is among them.
+VARIED_TABLES = {"cornell_white": 0.2, "wood": 0.2, "random": 0.6}
+VARIED_LIGHTING = {"soft": 0.35, "overhead": 0.25, "random": 0.4}
+#: settings that dataset.json files written before they existed were made with
+LEGACY_SETTINGS = {"appearance": DATASET_APPEARANCE_NAME}
 STEREO_NOISE = ("realsense_d435", "kinect_v1", "gamma_correlated")
 
 
@@ -68,12 +80,23 @@ class GenerateConfig:
     height_jitter: float = 0.05
     #: "upright" or "stable": single and multi scenes put imported objects (YCB) in stable resting poses
     poses: str = "upright"
+    #: "varied" (a new table and lighting every ``appearance_block`` scenes) or a named appearance (fixed)
+    appearance: str = "varied"
+    appearance_block: int = 20
 
     def __post_init__(self) -> None:
+        from grasp_sim.world.appearance import get_appearance
         from grasp_sim.world.objects import get_object_set
         from grasp_sim.world.scenes import POSE_MODES
 
         get_object_set(self.object_set)  # an unknown set lists the valid ones
+        if self.appearance != "varied":
+            try:
+                get_appearance(self.appearance)
+            except LookupError as e:
+                raise ConfigurationError(f"appearance must be 'varied' or a named appearance: {e}") from None
+        if self.appearance_block < 1:
+            raise ConfigurationError(f"appearance_block must be >= 1, got {self.appearance_block}")
         if self.poses not in POSE_MODES:
             raise ConfigurationError(f"poses must be one of {list(POSE_MODES)}, got {self.poses!r}")
         if self.scenes < 1:
@@ -91,15 +114,29 @@ def sample_id(index: int) -> str:
     return f"{index:06d}"
 
 
+def scene_appearance(cfg: GenerateConfig, index: int):
+    """The :class:`~grasp_sim.world.appearance.Appearance` of scene ``index``: the named one, or for ``"varied"``
+    the draw of its block (``index // appearance_block``), seeded by the dataset seed and the block alone."""
+    from grasp_sim.world.appearance import Appearance, get_appearance
+
+    if cfg.appearance != "varied":
+        return get_appearance(cfg.appearance)
+    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, index // cfg.appearance_block, 7]))
+    table = str(rng.choice(list(VARIED_TABLES), p=list(VARIED_TABLES.values())))
+    lighting = str(rng.choice(list(VARIED_LIGHTING), p=list(VARIED_LIGHTING.values())))
+    return Appearance(table, lighting, int(rng.integers(0, 2**31)))
+
+
 # ------------------------------------------------------------------------------------------------ worker
 _STATE: dict[str, Any] = {}
 
 
-def _state(cfg: GenerateConfig) -> dict[str, Any]:
-    key = (cfg.arm, cfg.gripper, cfg.camera, cfg.object_set)
+def _state(cfg: GenerateConfig, index: int = 0) -> dict[str, Any]:
+    """The worker's World for scene ``index``: compiled once per look (a block of scenes shares one)."""
+    appearance = scene_appearance(cfg, index)
+    key = (cfg.arm, cfg.gripper, cfg.camera, cfg.object_set, appearance)
     if _STATE.get("key") != key:
         from grasp_sim.grasping.execution import Executor
-        from grasp_sim.world.appearance import get_appearance
         from grasp_sim.world.grippers import get_gripper
         from grasp_sim.world.noise import make_noise
         from grasp_sim.world.objects import get_object_set
@@ -113,7 +150,7 @@ def _state(cfg: GenerateConfig) -> dict[str, Any]:
             gripper=cfg.gripper,
             camera=cfg.camera,
             objects=get_object_set(cfg.object_set),
-            appearance=get_appearance(DATASET_APPEARANCE_NAME),
+            appearance=appearance,
         )
         world = World(scene, noise="none")
         m = world.model
@@ -172,7 +209,7 @@ def generate_sample(args: tuple[GenerateConfig, int, str]) -> dict[str, Any]:
     """Render, label, verify and write scene ``index``; returns its summary (also in ``<id>_meta.json``)."""
     cfg, index, out = args
     from grasp_sim.data.formats import write_jacquard_sample
-    from grasp_sim.data.labeller import label_object, object_mesh_world
+    from grasp_sim.data.labeller import gravity_torque, label_object, object_mesh_world
     from grasp_sim.errors import WorkspaceError
     from grasp_sim.grasping.depth import height_map
     from grasp_sim.grasping.selection import world_grasp_to_image
@@ -181,7 +218,7 @@ def generate_sample(args: tuple[GenerateConfig, int, str]) -> dict[str, Any]:
     from grasp_sim.world.world import Placement
 
     t0 = time.perf_counter()
-    st = _state(cfg)
+    st = _state(cfg, index)
     world, gripper = st["world"], st["gripper"]
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, index]))
     kinds = sorted(cfg.mix)
@@ -212,12 +249,15 @@ def generate_sample(args: tuple[GenerateConfig, int, str]) -> dict[str, Any]:
     noisy = st["noises"][noise_name].apply(rgbd.depth.copy(), rng)
     K, T = rgbd.K, rgbd.T_world_cam
     height = height_map(rgbd.depth, K, T)
-    labels = []
+    labels, coms = [], {}
     for i in active:
-        mesh = object_mesh_world(world.model, world.data, world.sm.object_bodies[i])
+        body = world.sm.object_bodies[i]
+        mesh = object_mesh_world(world.model, world.data, body)
+        coms[i] = (world.data.xipos[body].copy(), float(world.model.body_mass[body]))
         labels += label_object(
             mesh, i, height, K, T, stroke=gripper.stroke, pad_width=gripper.pad_width,
             pad_length=gripper.pad_length, finger_depth=gripper.finger_depth, rng=rng,
+            centre_of_mass=coms[i][0], mass=coms[i][1],
         )
     u0, v0 = _crop_box(K, T, layout, cfg.crop, rgbd.depth.shape)
     s = cfg.crop
@@ -230,8 +270,10 @@ def generate_sample(args: tuple[GenerateConfig, int, str]) -> dict[str, Any]:
         if not (0 <= u <= s - 1 and 0 <= v <= s - 1):
             continue
         rects.append((u, v, ig.theta, ig.width_px, length_px))
+        d = np.array([math.cos(lab.yaw), math.sin(lab.yaw), 0.0])
         label_meta.append({"object": pool[lab.object], "position": list(lab.position), "yaw": lab.yaw,
-                           "width": lab.width, "verified": None})
+                           "width": lab.width, "verified": None,
+                           "gravity_torque": gravity_torque(np.array(lab.position), d, *coms[lab.object])})
 
     # Physical verification of a random share of the labels, each from the captured scene.
     n_verify = int(rng.binomial(len(label_meta), cfg.verify)) if cfg.verify > 0 else 0
@@ -259,7 +301,8 @@ def generate_sample(args: tuple[GenerateConfig, int, str]) -> dict[str, Any]:
         "id": sid,
         "seed": [cfg.seed, index],
         "scene": {"type": kind, "objects": [pool[i] for i in active], "arm": cfg.arm, "gripper": cfg.gripper,
-                  "camera": cfg.camera, "stereo_noise": noise_name, **look},
+                  "camera": cfg.camera, "stereo_noise": noise_name, **look,
+                  "appearance": world.sm.config.appearance.to_dict()},
         "camera": {"K": Kc.tolist(), "T_world_cam": T.tolist(), "crop_offset": [u0, v0], "crop": s,
                    "full_shape": list(rgbd.depth.shape), "table_z": 0.0},
         "labels": label_meta,
@@ -294,6 +337,7 @@ def generate_dataset(
         if manifest.exists():
             old = json.loads(manifest.read_text()).get("settings", {})
             defaults = {f.name: f.default for f in fields(GenerateConfig) if f.default is not MISSING}
+            defaults.update(LEGACY_SETTINGS)
             diff = sorted(k for k in settings if k != "scenes" and old.get(k, defaults.get(k)) != settings[k])
             if diff:
                 raise ConfigurationError(
@@ -319,7 +363,9 @@ def generate_dataset(
         # spawned workers inherit MUJOCO_GL (set by grasp_sim/__init__.py) with the rest of the environment
         with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as ex:
             results = []
-            for r in ex.map(generate_sample, args, chunksize=1):
+            # contiguous chunks: a worker compiles a look once for its run of scenes
+            chunk = cfg.appearance_block if cfg.appearance == "varied" else 1
+            for r in ex.map(generate_sample, args, chunksize=max(1, min(chunk, len(args) // max(1, workers)))):
                 results.append(r)
                 if bar:
                     bar.update(1)
@@ -349,6 +395,7 @@ def generate_dataset(
         "labels_per_image": sum(m["n_labels"] for m in metas) / max(1, len(metas)),
         "images_without_labels": sum(m["n_labels"] == 0 for m in metas),
         "scene_types": {k: sum(m["scene"]["type"] == k for m in metas) for k in SCENE_MIX},
+        "appearances": _appearance_counts(metas),
         "verified": n_ver,
         "verified_lifted": n_ok,
         "label_precision": n_ok / n_ver if n_ver else None,
@@ -394,6 +441,17 @@ def label_counts_per_object(metas: list[dict[str, Any]]) -> dict[str, dict[str, 
     return dict(sorted(out.items()))
 
 
+def _appearance_counts(metas: list[dict[str, Any]]) -> dict[str, dict[str, int]]:
+    """Images per table preset and per lighting preset (samples without a recorded look: the legacy one)."""
+    legacy = {"table": "wood", "lighting": "soft"}
+    out: dict[str, dict[str, int]] = {"table": {}, "lighting": {}}
+    for m in metas:
+        look = m["scene"].get("appearance", legacy)
+        for k in out:
+            out[k][look[k]] = out[k].get(look[k], 0) + 1
+    return {k: dict(sorted(v.items())) for k, v in out.items()}
+
+
 def _split(metas: list[dict[str, Any]], rng: np.random.Generator):
     """Image-wise: a random 80/10/10 split of the images. Object-wise: 10% of the object types are held out for
     validation and 10% for test; an image goes to test when it shows a test object, else to val when it shows a
@@ -417,4 +475,4 @@ def _split(metas: list[dict[str, Any]], rng: np.random.Generator):
     return Split(image_wise, {k: tuple(v) for k, v in ow.items()}, objects), held_out
 
 
-__all__ = ["GenerateConfig", "SCENE_MIX", "generate_dataset", "generate_sample", "sample_id"]
+__all__ = ["GenerateConfig", "SCENE_MIX", "generate_dataset", "generate_sample", "sample_id", "scene_appearance"]
