@@ -355,7 +355,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     cfg = GenerateConfig(
         scenes=args.scenes, seed=args.seed, arm=args.arm, gripper=args.gripper, camera=args.camera,
         mix=args.mix, verify=args.verify, object_set=args.object_set, poses=args.poses,
-        appearance=args.appearance, appearance_block=args.appearance_block,
+        appearance=args.appearance, appearance_block=args.appearance_block, split=args.split,
     )
     _warn_if_oversubscribed(args.workers)
     s = generate_dataset(cfg, args.out, workers=args.workers, resume=args.resume, progress=not args.quiet)
@@ -371,18 +371,39 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from grasp_sim.data.train import TrainConfig, train
+    from grasp_sim.data.train import RECIPE_SOURCES, TrainConfig, paper_recipe, train
 
+    # the paper's recipe (or the shared settings), then whatever was given on the command line
+    fields = paper_recipe(args.network) if args.recipe == "paper" else {}
+    given = {
+        "batch_size": args.batch_size, "lr": args.lr, "input_size": args.input_size, "encoding": args.encoding,
+        "loss": args.loss, "zoom_range": args.zoom_range, "lr_schedule": args.lr_schedule,
+        "arch_kwargs": tuple(sorted(json.loads(args.arch_kwargs).items())) if args.arch_kwargs else None,
+    }
+    fields.update({k: v for k, v in given.items() if v is not None})
     cfg = TrainConfig(
         network=args.network, data=args.data, out=args.out or f"models/{args.network}", epochs=args.epochs,
-        batch_size=args.batch_size, lr=args.lr, input_size=args.input_size,
-        arch_kwargs=tuple(sorted(json.loads(args.arch_kwargs).items())) if args.arch_kwargs else (),
-        encoding=args.encoding, depth=args.depth, seed=args.seed, max_train=args.max_train, device=args.device,
-        threads=args.threads, time_budget=args.time_budget,
+        depth=args.depth, seed=args.seed, max_train=args.max_train, device=args.device, threads=args.threads,
+        time_budget=args.time_budget, patience=args.patience, recipe=args.recipe, **fields,
     )
+    if args.recipe == "paper" and not args.quiet:
+        print(f"recipe: {RECIPE_SOURCES.get(args.network, 'no paper recipe: the shared settings')}")
     r = train(cfg, resume=args.resume, progress=not args.quiet)
-    print(f"best validation top-1 {100 * r['best_top1']:.1f}%; weights: {r['weights']} (+ manifest .json)")
+    print(
+        f"best validation top-1 {100 * r['best_top1']:.1f}% after {len(r['history'])} epochs (stopped: "
+        f"{r['stopped']}); weights: {r['weights']} (+ manifest .json)"
+    )
     return 0
+
+
+def _zoom_range(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LOW,HIGH (e.g. 0.5,1.0), got {text!r}") from None
+    if not 0 < lo <= 1.0 <= hi:
+        raise argparse.ArgumentTypeError(f"the zoom window {text} must hold 1.0, the scale the benchmark crops at")
+    return (lo, hi)
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -797,6 +818,11 @@ def build_parser() -> argparse.ArgumentParser:
         "named appearance for all scenes (wood_soft: sim_v1's; see 'catalog')",
     )
     ds.add_argument("--appearance-block", type=_positive_int, default=20, help="scenes per look with 'varied'")
+    ds.add_argument(
+        "--split", choices=("stable", "permutation"), default="stable",
+        help="stable: each image's split is its own draw, unchanged when the dataset grows (default); "
+        "permutation: one shuffle of all images (sim_v1's)",
+    )
     ds.add_argument("--resume", action="store_true")
     ds.add_argument("--quiet", action="store_true")
     ds.set_defaults(fn=cmd_dataset)
@@ -805,12 +831,22 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--network", required=True, help="registered network name (see 'networks')")
     tr.add_argument("--data", required=True, help="dataset folder (python -m grasp_sim dataset)")
     tr.add_argument("--out", default=None, help="default models/<network>")
-    tr.add_argument("--epochs", type=_positive_int, default=10)
-    tr.add_argument("--batch-size", type=_positive_int, default=8)
-    tr.add_argument("--lr", type=float, default=1e-3)
+    tr.add_argument("--epochs", type=_positive_int, default=10, help="at most this many epochs")
+    tr.add_argument(
+        "--recipe", choices=("paper", "shared"), default="paper",
+        help="paper: the network's paper recipe (input size, loss, labels, zoom, lr, batch; see 'PAPER_RECIPES'); "
+        "shared: Adam 1e-3, batch 8, zoom ±10 %% for every network. Options given here override either",
+    )
+    tr.add_argument("--batch-size", type=_positive_int, default=None)
+    tr.add_argument("--lr", type=float, default=None)
     tr.add_argument("--input-size", type=_positive_int, default=None)
     tr.add_argument("--arch-kwargs", default=None, help='JSON, e.g. \'{"channel_size": 16}\'')
     tr.add_argument("--encoding", choices=("binary", "gaussian"), default=None, help="default: the paper's")
+    tr.add_argument("--loss", choices=("smooth_l1", "mse", "l1"), default=None, help="default: the paper's")
+    tr.add_argument("--zoom-range", type=_zoom_range, default=None, help="LOW,HIGH window fraction, e.g. 0.5,1.0")
+    tr.add_argument("--lr-schedule", choices=("constant", "plateau"), default=None)
+    tr.add_argument("--patience", type=_positive_int, default=None,
+                    help="stop after this many epochs without a better validation top-1")  # fmt: skip
     tr.add_argument("--depth", choices=("perfect", "stereo"), default="stereo")
     tr.add_argument("--seed", type=_nonneg_int, default=0)
     tr.add_argument("--max-train", type=_positive_int, default=None)

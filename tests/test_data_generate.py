@@ -298,3 +298,81 @@ def test_varied_appearance_is_drawn_per_block_recorded_and_counted(tmp_path):
     (tmp_path / "v" / "dataset.json").write_text(json.dumps(man))
     with pytest.raises(ConfigurationError, match="appearance"):
         generate_dataset(cfg, tmp_path / "v", resume=True, progress=False)
+
+
+def test_a_stable_split_keeps_every_image_where_it_was_when_the_dataset_grows(tmp_path):
+    cfg = GenerateConfig(scenes=3, seed=5, mix={"single": 1.0}, verify=0.0, appearance="plain")
+    out = tmp_path / "grow"
+    generate_dataset(cfg, out, progress=False)
+    before = read_split(out)
+    generate_dataset(GenerateConfig(**{**cfg.__dict__, "scenes": 6}), out, resume=True, progress=False)
+    after = read_split(out)
+    for scheme in ("image_wise", "object_wise"):
+        for part in ("train", "val", "test"):
+            assert set(before.ids(scheme, part)) <= set(after.ids(scheme, part)), (scheme, part)
+    assert sum(len(after.ids("image_wise", p)) for p in ("train", "val", "test")) == 6
+    man = json.loads((out / "dataset.json").read_text())
+    assert man["settings"]["split"] == "stable" and man["held_out_objects"]["test"]
+
+
+@pytest.fixture(scope="module")
+def small_data(tmp_path_factory):
+    data = tmp_path_factory.mktemp("small") / "ds"
+    generate_dataset(GenerateConfig(scenes=10, seed=3, mix={"single": 1.0}, verify=0.0), data, progress=False)
+    return data
+
+
+def test_the_benchmark_crops_inside_the_scale_range_a_network_was_trained_over(small_data, tmp_path):
+    """GR-ConvNet's recipe trains on windows zoomed 0.5-1.0 of the benchmark view: the spec stores the scale at
+    window 1.0 (mm per input pixel), the manifest the range trained over, and the policy's crop on the benchmark
+    camera is that window (406 px for the UR5 workspace) at that scale, within 2 %."""
+    from grasp_sim.bench.runner import policy_observation
+    from grasp_sim.data.train import DEFAULT_VIEW_PX, TrainConfig, paper_recipe, train
+    from grasp_sim.networks.checkpoints import load_checkpoint, read_manifest
+    from grasp_sim.policies.network import NetworkPolicy
+
+    recipe = paper_recipe("grconvnet3")
+    assert recipe["zoom_range"] == (0.5, 1.0) and dict(recipe["arch_kwargs"])["channel_size"] == 32
+    cfg = TrainConfig(network="grconvnet3", data=str(small_data), out=str(tmp_path / "g"), epochs=1, max_train=4,
+                      max_val=2, recipe="paper", **{**recipe, "input_size": 64, "arch_kwargs": (("channel_size", 4),)})
+    r = train(cfg, progress=False)
+    module, spec = load_checkpoint(r["weights"])
+    td = read_manifest(r["weights"])["training_data"]
+    assert td["zoom_window"] == [0.5, 1.0] and td["recipe"] == "paper" and td["loss"] == "smooth_l1"
+    lo, hi = td["mm_per_pixel_trained"]
+    assert hi == pytest.approx(spec.mm_per_pixel) and lo == pytest.approx(0.5 * spec.mm_per_pixel)
+    w = World(SceneConfig(), noise="none")
+    try:
+        rgbd = w.capture()
+        g = get_gripper(w.sm.config.gripper)
+        obs = policy_observation(w, rgbd, g)
+        crop = NetworkPolicy(module, spec).crop_size_px(obs)
+        mm_full = 1000.0 * (rgbd.T_world_cam[2, 3] - obs.table_z) / rgbd.K[0, 0]
+    finally:
+        w.close()
+    assert crop == pytest.approx(DEFAULT_VIEW_PX, rel=0.02)
+    fed = crop * mm_full / spec.input_size  # the scale the benchmark feeds
+    assert lo <= fed * 1.01 and fed <= hi * 1.01
+    # a zoom window without the benchmark's scale is refused before any training
+    from grasp_sim.data.train import TrainingError
+
+    with pytest.raises(TrainingError, match="1.0"):
+        train(TrainConfig(**{**cfg.__dict__, "zoom_range": (0.5, 0.8), "out": str(tmp_path / "bad")}),
+              progress=False)  # fmt: skip
+
+
+def test_training_stops_on_a_plateau_and_says_so(small_data, tmp_path):
+    """patience=2 with a learning rate too small to change anything: epochs 2 and 3 are no better than epoch 1,
+    so the run stops there (of 5 epochs) and history.json says why; a resumed run with more epochs stops at once.
+    The plateau schedule (0 epochs of grace) halves the lr after epoch 2, whose val loss was no lower."""
+    from grasp_sim.data.train import TrainConfig, train
+
+    cfg = TrainConfig(network="ggcnn2", data=str(small_data), out=str(tmp_path / "p"), epochs=5, input_size=64,
+                      lr=1e-12, patience=2, max_train=4, max_val=3, lr_schedule="plateau", plateau_epochs=0)
+    r = train(cfg, progress=False)
+    assert [h["epoch"] for h in r["history"]] == [1, 2, 3] and r["stopped"] == "patience"
+    hist = json.loads((tmp_path / "p" / "history.json").read_text())
+    assert hist["stopped"] == "patience" and all(h["images_per_s"] > 0 for h in hist["history"])
+    r2 = train(TrainConfig(**{**cfg.__dict__, "epochs": 8}), resume=True, progress=False)
+    assert len(r2["history"]) == 3 and r2["stopped"] == "patience"
+    assert [h["lr"] for h in hist["history"]] == pytest.approx([1e-12, 1e-12, 5e-13], rel=1e-9)

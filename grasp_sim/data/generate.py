@@ -62,7 +62,7 @@ DATASET_APPEARANCE_NAME = "wood_soft"
 VARIED_TABLES = {"cornell_white": 0.2, "wood": 0.2, "random": 0.6}
 VARIED_LIGHTING = {"soft": 0.35, "overhead": 0.25, "random": 0.4}
 #: settings that dataset.json files written before they existed were made with
-LEGACY_SETTINGS = {"appearance": DATASET_APPEARANCE_NAME}
+LEGACY_SETTINGS = {"appearance": DATASET_APPEARANCE_NAME, "split": "permutation"}
 STEREO_NOISE = ("realsense_d435", "kinect_v1", "gamma_correlated")
 
 
@@ -83,6 +83,11 @@ class GenerateConfig:
     #: "varied" (a new table and lighting every ``appearance_block`` scenes) or a named appearance (fixed)
     appearance: str = "varied"
     appearance_block: int = 20
+    #: "stable": each image's split is drawn from its own index and the seed, and the held-out object types from
+    #: the object set, so a dataset grown with ``--scenes`` and ``--resume`` keeps every earlier image where it
+    #: was (a model trained on the smaller one has never seen the larger one's test images). "permutation": one
+    #: shuffle of all images (sim_v1's; the split changes when the dataset grows).
+    split: str = "stable"
 
     def __post_init__(self) -> None:
         from grasp_sim.world.appearance import get_appearance
@@ -95,6 +100,8 @@ class GenerateConfig:
                 get_appearance(self.appearance)
             except LookupError as e:
                 raise ConfigurationError(f"appearance must be 'varied' or a named appearance: {e}") from None
+        if self.split not in ("stable", "permutation"):
+            raise ConfigurationError(f"split must be 'stable' or 'permutation', got {self.split!r}")
         if self.appearance_block < 1:
             raise ConfigurationError(f"appearance_block must be >= 1, got {self.appearance_block}")
         if self.poses not in POSE_MODES:
@@ -376,7 +383,12 @@ def generate_dataset(
     # Totals and the split over every sample on disk (this run's and earlier ones').
     metas = [json.loads((out / f"{sample_id(i)}_meta.json").read_text()) for i in range(cfg.scenes)]
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 10**9]))
-    split, held_out = _split(metas, rng)
+    if cfg.split == "stable":
+        from grasp_sim.world.objects import get_object_set
+
+        split, held_out = _stable_split(metas, cfg.seed, list(get_object_set(cfg.object_set)))
+    else:
+        split, held_out = _split(metas, rng)
     write_split(out, split)
     n_ver = sum(m["n_verified"] for m in metas)
     n_ok = sum(m["n_verified_lifted"] for m in metas)
@@ -450,6 +462,30 @@ def _appearance_counts(metas: list[dict[str, Any]]) -> dict[str, dict[str, int]]
         for k in out:
             out[k][look[k]] = out[k].get(look[k], 0) + 1
     return {k: dict(sorted(v.items())) for k, v in out.items()}
+
+
+def _stable_split(metas: list[dict[str, Any]], seed: int, object_names: list[str]):
+    """Image-wise: 80/10/10 by a draw from each image's own index. Object-wise: 10 % of the object set's types
+    held out for validation and 10 % for test (drawn from the set, not from the types seen so far), each image
+    assigned as in :func:`_split`. Neither depends on how many images there are."""
+    from grasp_sim.data.formats import Split
+
+    image_wise: dict[str, list[str]] = {"train": [], "val": [], "test": []}
+    for m in metas:
+        u = float(np.random.default_rng(np.random.SeedSequence([seed, 10**9, int(m["id"])])).random())
+        image_wise["train" if u < 0.8 else "val" if u < 0.9 else "test"].append(m["id"])
+    names = sorted(object_names)
+    order = np.random.default_rng(np.random.SeedSequence([seed, 10**9 + 1])).permutation(len(names))
+    shuffled = [names[i] for i in order]
+    k = max(1, int(round(0.1 * len(names)))) if len(names) >= 3 else 0
+    test_objs, val_objs = set(shuffled[:k]), set(shuffled[k : 2 * k])
+    ow: dict[str, list[str]] = {"train": [], "val": [], "test": []}
+    for m in metas:
+        objs = set(m["scene"]["objects"])
+        ow["test" if objs & test_objs else "val" if objs & val_objs else "train"].append(m["id"])
+    objects = {m["id"]: "+".join(sorted(m["scene"]["objects"])) or "-" for m in metas}
+    held_out = {"test": sorted(test_objs), "val": sorted(val_objs)}
+    return Split({k: tuple(v) for k, v in image_wise.items()}, {k: tuple(v) for k, v in ow.items()}, objects), held_out
 
 
 def _split(metas: list[dict[str, Any]], rng: np.random.Generator):

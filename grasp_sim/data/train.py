@@ -40,6 +40,44 @@ MSE_NETWORKS = ("lrcnn",)
 #: Full-image pixels of the policy's workspace crop for the UR5 at the RealSense preset (see the module docstring).
 DEFAULT_VIEW_PX = 406
 
+#: Each reference network's training recipe from its paper (``--recipe paper``; ``make train-all``), as
+#: :class:`TrainConfig` fields, and where each value comes from. Values a paper does not state are the shared
+#: settings (Adam, lr 1e-3, batch 8, Smooth L1, quarter turns, zoom window 0.5-1.0 as GG-CNN's and GR-ConvNet's
+#: Cornell pipelines, which the later papers follow with "random crops, zooms and rotations"). Every recipe stops
+#: on a plateau: ``patience`` epochs without a better validation top-1.
+PAPER_RECIPES: dict[str, dict[str, Any]] = {
+    "ggcnn2": {"input_size": 300, "lr": 1e-3, "batch_size": 8, "loss": "mse", "zoom_range": (0.5, 1.0)},
+    "grconvnet3": {"input_size": 224, "lr": 1e-3, "batch_size": 8, "loss": "smooth_l1", "zoom_range": (0.5, 1.0),
+                   "arch_kwargs": (("channel_size", 32),)},  # fmt: skip
+    "fagdnet": {"input_size": 240, "lr": 1e-3, "batch_size": 8, "loss": "l1", "zoom_range": (0.5, 1.0)},
+    "efficient_grasp": {"input_size": 224, "lr": 1e-3, "batch_size": 8, "loss": "smooth_l1", "encoding": "gaussian",
+                        "zoom_range": (0.5, 1.0)},  # fmt: skip
+    "improved_gcnn": {"input_size": 224, "lr": 1e-3, "batch_size": 8, "loss": "smooth_l1", "encoding": "gaussian",
+                      "zoom_range": (0.5, 1.0)},  # fmt: skip
+    "lrcnn": {"input_size": 300, "lr": 1e-5, "batch_size": 16, "loss": "mse", "zoom_range": (0.5, 1.0),
+              "lr_schedule": "plateau"},  # fmt: skip
+    "rsconvnet": {"input_size": 320, "lr": 1e-3, "batch_size": 8, "loss": "smooth_l1", "zoom_range": (0.5, 1.0)},
+}
+RECIPE_SOURCES: dict[str, str] = {
+    "ggcnn2": "Morrison et al. 2020: 300 px depth, MSE, Adam; random rotation and zoom 0.5-1.0 (the GG-CNN code)",
+    "grconvnet3": "Kumra et al. 2020: 224 px crops zoomed 0.5-1.0, random rotation, channel size 32, Smooth L1, "
+    "Adam 1e-3, batch 8",
+    "fagdnet": "Zhong et al. 2024: 240 px, L1 loss, Adam 1e-3, batch 8, random crops, zooms and rotations",
+    "efficient_grasp": "Cao et al.: 224 px, Gaussian labels (GGR), Adam 1e-3, batch 8, random crops, zooms and "
+    "rotations",
+    "improved_gcnn": "Improved-GCNN: 224 px, Gaussian labels, Smooth L1, Adam, batch 8 (its '10e-3' read as 1e-3), "
+    "random cropping, rotation and scaling",
+    "lrcnn": "LRCNN: 300 px, Adam 1e-5 with ReduceLROnPlateau, batch 16, MSE (its Eq. 13), 100 epochs",
+    "rsconvnet": "Yuan et al.: 320 px, Smooth L1, Adam 1e-3, batch 8, random cropping, scaling and rotation",
+}
+LR_SCHEDULES = ("constant", "plateau")
+
+
+def paper_recipe(network: str) -> dict[str, Any]:
+    """The :class:`TrainConfig` fields of ``network``'s paper recipe (:data:`PAPER_RECIPES`); a network without
+    one gets the shared settings (an empty dict)."""
+    return dict(PAPER_RECIPES.get(network, {}))
+
 
 class TrainingError(GraspSimError, ValueError):
     """A training run that cannot start or continue: the message names the file or setting at fault."""
@@ -57,7 +95,8 @@ class TrainConfig:
     arch_kwargs: tuple[tuple[str, Any], ...] = ()
     encoding: str | None = None  # default: the paper's (see GAUSSIAN_NETWORKS)
     view_px: int = DEFAULT_VIEW_PX
-    zoom: float = 0.1
+    zoom: float = 0.1  # window fraction 1 ± zoom, unless zoom_range is given
+    zoom_range: tuple[float, float] | None = None  # (low, high) window fraction; the benchmark crops at 1.0
     max_shift: float = 20.0
     depth: str = "perfect"  # or "stereo"
     seed: int = 0
@@ -66,6 +105,17 @@ class TrainConfig:
     device: str = "auto"
     threads: int | None = None
     time_budget: float | None = None  # s of training (all epochs, validation included): stop after the batch past it
+    loss: str | None = None  # default: the paper's (see MSE_NETWORKS)
+    patience: int | None = None  # stop after this many epochs without a better validation top-1
+    lr_schedule: str = "constant"  # or "plateau": halve the lr after plateau_epochs without a lower val loss
+    plateau_epochs: int = 3
+    recipe: str = "shared"  # the name of where the settings came from ("paper": PAPER_RECIPES)
+
+    def zoom_window(self) -> tuple[float, float]:
+        """The (low, high) window fraction of training crops (1.0 = the benchmark's view)."""
+        if self.zoom_range is not None:
+            return (float(self.zoom_range[0]), float(self.zoom_range[1]))
+        return (1.0 - self.zoom, 1.0 + self.zoom)
 
 
 def _device(name: str) -> torch.device:
@@ -173,7 +223,7 @@ def _datasets(cfg: TrainConfig, spec, train_src, val_src):
     encoding = cfg.encoding or ("gaussian" if cfg.network in GAUSSIAN_NETWORKS else "binary")
     aug = Augmentation(
         crop_size=cfg.view_px,
-        zoom=(1.0 - cfg.zoom, 1.0 + cfg.zoom),
+        zoom=cfg.zoom_window(),
         rotations=QUARTER_TURNS,
         max_shift=cfg.max_shift,
         centre="image",
@@ -208,6 +258,13 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
 
     if cfg.epochs < 1 or cfg.batch_size < 1 or not cfg.lr > 0:
         raise TrainingError(f"epochs, batch size and learning rate must be positive, got {cfg}")
+    lo, hi = cfg.zoom_window()
+    if not 0 < lo <= 1.0 <= hi:
+        raise TrainingError(f"the zoom window {lo:g}-{hi:g} must hold 1.0, the scale the benchmark crops at")
+    if cfg.lr_schedule not in LR_SCHEDULES:
+        raise TrainingError(f"lr_schedule must be one of {LR_SCHEDULES}, got {cfg.lr_schedule!r}")
+    if cfg.patience is not None and cfg.patience < 1:
+        raise TrainingError(f"patience must be >= 1 epoch, got {cfg.patience}")
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
     device = _device(cfg.device)
@@ -221,7 +278,9 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
     torch.manual_seed(cfg.seed)
     module = build_network(spec).to(device)
     opt = torch.optim.Adam(module.parameters(), lr=cfg.lr)
-    loss_kind = "mse" if cfg.network in MSE_NETWORKS else "smooth_l1"
+    sched = (torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=0.5, patience=cfg.plateau_epochs)
+             if cfg.lr_schedule == "plateau" else None)  # fmt: skip
+    loss_kind = cfg.loss or ("mse" if cfg.network in MSE_NETWORKS else "smooth_l1")
     history: list[dict[str, Any]] = []
     start_epoch = 0
     best = -1.0
@@ -235,12 +294,19 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
             raise TrainingError(f"{state_path} was trained with other settings ({', '.join(diff)}); use another --out")
         module.load_state_dict(st["model"])
         opt.load_state_dict(st["optimizer"])
+        if sched is not None and st.get("scheduler") is not None:
+            sched.load_state_dict(st["scheduler"])
         history, start_epoch, best = st["history"], st["epoch"], st["best"]
     out.mkdir(parents=True, exist_ok=True)
     t_run = time.perf_counter()
     spent = sum(h["seconds"] for h in history)  # earlier runs' share of the time budget
+    stopped = "epochs"
     for epoch in range(start_epoch, cfg.epochs):
         if cfg.time_budget is not None and spent >= cfg.time_budget:
+            stopped = "time_budget"
+            break
+        if cfg.patience is not None and _stale_epochs(history) >= cfg.patience:
+            stopped = "patience"
             break
         t_ep = time.perf_counter()
         ds_train.set_epoch(epoch)
@@ -266,6 +332,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
             bar.update(len(items))
             bar.set_postfix(loss=f"{np.mean(losses[-20:]):.4f}")
         bar.close()
+        t_train = time.perf_counter() - t_ep  # training alone (the rate); validation follows
         val_loss = _val_loss(module, ds_val, device, loss_kind, cfg.batch_size)
         acc = rectangle_accuracy(module, spec, ds_val, device)
         rec = {
@@ -276,7 +343,11 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
             "val_top5": acc["topk"],
             "images_seen": seen,
             "seconds": time.perf_counter() - t_ep,
+            "lr": float(opt.param_groups[0]["lr"]),
+            "images_per_s": seen / max(1e-9, t_train),
         }
+        if sched is not None:
+            sched.step(val_loss)
         history.append(rec)
         spent += rec["seconds"]
         print(  # one line per epoch, with or without the progress bar
@@ -297,22 +368,39 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
                 "history": history,
                 "best": best,
                 "settings": settings,
+                "scheduler": sched.state_dict() if sched is not None else None,
             },
             state_path.with_suffix(".tmp"),
         )
         os.replace(state_path.with_suffix(".tmp"), state_path)
         (out / "history.json").write_text(json.dumps({"settings": settings, "history": history}, indent=1) + "\n")
+    if cfg.time_budget is not None and spent >= cfg.time_budget and stopped == "epochs":
+        stopped = "time_budget"
+    (out / "history.json").write_text(
+        json.dumps({"settings": settings, "history": history, "stopped": stopped}, indent=1) + "\n"
+    )
     return {
         "history": history,
+        "stopped": stopped,
         "best_top1": best,
         "weights": str(out / f"{cfg.network}.pt"),
         "wall_s_this_run": time.perf_counter() - t_run,
     }
 
 
+def _stale_epochs(history: list[dict[str, Any]]) -> int:
+    """Epochs since the best validation top-1 (0 when the last epoch is the best)."""
+    if not history:
+        return 0
+    scores = [h["val_top1"] or 0.0 for h in history]
+    return len(scores) - 1 - int(np.argmax(scores))
+
+
 def _settings(cfg: TrainConfig, spec, encoding: str, loss_kind: str, n_train: int, n_val: int) -> dict[str, Any]:
-    d = {k: v for k, v in cfg.__dict__.items() if k not in ("epochs", "device", "threads", "out", "time_budget")}
+    skip = ("epochs", "device", "threads", "out", "time_budget", "patience")
+    d = {k: v for k, v in cfg.__dict__.items() if k not in skip}
     d["arch_kwargs"] = dict(cfg.arch_kwargs)
+    d["zoom_range"] = list(cfg.zoom_window())
     d.update(spec=spec.to_dict(), encoding=encoding, loss=loss_kind, n_train=n_train, n_val=n_val)
     return d
 
@@ -339,6 +427,12 @@ def _save_best(module, spec, out: Path, cfg: TrainConfig, settings: dict[str, An
             "encoding": settings["encoding"],
             "loss": settings["loss"],
             "view_px": cfg.view_px,
+            "zoom_window": list(cfg.zoom_window()),
+            # the table scale the network was trained over; the benchmark crops at spec.mm_per_pixel (window 1.0)
+            "mm_per_pixel_trained": [spec.mm_per_pixel * z for z in cfg.zoom_window()] if spec.mm_per_pixel else None,
+            "recipe": cfg.recipe,
+            "patience": cfg.patience,
+            "lr_schedule": cfg.lr_schedule,
             "depth": cfg.depth,
             "seed": cfg.seed,
             "wall_s": total,
@@ -417,10 +511,13 @@ def evaluate_checkpoint(
 __all__ = [
     "DEFAULT_VIEW_PX",
     "GAUSSIAN_NETWORKS",
+    "PAPER_RECIPES",
+    "RECIPE_SOURCES",
     "TrainConfig",
     "TrainingError",
     "evaluate_checkpoint",
     "mm_per_pixel_of",
+    "paper_recipe",
     "rectangle_accuracy",
     "top_rectangles",
     "train",

@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F
 
 MAP_NAMES = ("quality", "cos2", "sin2", "width")
-LOSS_KINDS = ("smooth_l1", "mse")
+LOSS_KINDS = ("smooth_l1", "mse", "l1")
 
 
 def _match(p: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
@@ -31,7 +31,7 @@ def grasp_loss(
     """Sum over the four maps of the mean per-pixel loss; returns ``(total, {map name: loss})``.
 
     pred, target: four tensors each (N × 1 × H × W, or N × H × W for targets).
-    kind: ``"smooth_l1"`` (β = ``beta``) or ``"mse"``.
+    kind: ``"smooth_l1"`` (β = ``beta``), ``"mse"`` or ``"l1"`` (FAGD-Net's).
     """
     if len(pred) != 4 or len(target) != 4:
         raise ValueError(f"need 4 predicted and 4 target maps, got {len(pred)} and {len(target)}")
@@ -40,7 +40,12 @@ def grasp_loss(
     parts: dict[str, torch.Tensor] = {}
     for name, p, t in zip(MAP_NAMES, pred, target, strict=True):
         t = _match(p, t)
-        parts[name] = F.smooth_l1_loss(p, t, beta=beta) if kind == "smooth_l1" else F.mse_loss(p, t)
+        if kind == "smooth_l1":
+            parts[name] = F.smooth_l1_loss(p, t, beta=beta)
+        elif kind == "l1":
+            parts[name] = F.l1_loss(p, t)
+        else:
+            parts[name] = F.mse_loss(p, t)
     total = parts["quality"] + parts["cos2"] + parts["sin2"] + parts["width"]
     return total, parts
 
