@@ -14,13 +14,15 @@ NETWORK ?= grconvnet3
 # where make train / train-all / train-default write: the shipped models (commit them after re-training)
 MODELS  ?= grasp_sim/resources/models
 BASELINE ?= grasp_sim/resources/baselines/ci.json
-DATA    ?= data/sim_v1
-SCENES  ?= 2000
-BUDGET  ?= 360
+DATA    ?= data/sim_v2
+SCENES  ?= 10000
+# train-all: training seconds per network (empty: none, train until PATIENCE epochs without a better val top-1)
+BUDGET  ?=
+PATIENCE ?= 8
 NETWORKS ?= efficient_grasp fagdnet ggcnn2 grconvnet3 improved_gcnn lrcnn rsconvnet
 export MUJOCO_GL ?= egl
 
-.PHONY: setup test bench bench-ci wheel-check baseline assets lint speed sweep soak dataset train train-all train-default acceptance table
+.PHONY: setup test bench bench-ci wheel-check baseline assets lint speed sweep soak dataset train train-all train-rate train-default acceptance table
 
 setup:
 	python3 -m venv .venv
@@ -44,14 +46,20 @@ dataset:
 	$(PY) -m grasp_sim dataset --scenes $(SCENES) --out $(DATA) --workers $(WORKERS) --verify 0.03 --seed 1 --resume
 
 train:
-	$(PY) -m grasp_sim train --network $(NETWORK) --data $(DATA) --out $(MODELS)/$(NETWORK) --resume
+	$(PY) -m grasp_sim train --network $(NETWORK) --data $(DATA) --out $(MODELS)/$(NETWORK) --recipe paper \
+		--epochs 200 --patience $(PATIENCE) --resume
 
-# Every reference network under one budget: BUDGET seconds of training each (2 threads), validation included.
+# Every reference network with its paper's recipe until PATIENCE epochs bring no better validation top-1 (or
+# BUDGET seconds of training each, validation included, when set). Resumable: run it again to continue.
 train-all:
 	for n in $(NETWORKS); do \
-		$(PY) -m grasp_sim train --network $$n --data $(DATA) --out $(MODELS)/$$n --epochs 100 \
-			--time-budget $(BUDGET) --threads 2 --resume --quiet || exit 1; \
+		$(PY) -m grasp_sim train --network $$n --data $(DATA) --out $(MODELS)/$$n --recipe paper --epochs 200 \
+			--patience $(PATIENCE) $(if $(BUDGET),--time-budget $(BUDGET),) --threads 2 --resume --quiet || exit 1; \
 	done
+
+# Training images/s of every reference network with its paper recipe here (benchmarks/train_rate.py).
+train-rate:
+	$(PY) benchmarks/train_rate.py --data $(DATA)
 
 # The default model of `make bench`: FAGD-Net, same data and settings as train-all, 5400 s (90 min) of training.
 train-default:

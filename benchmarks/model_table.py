@@ -10,9 +10,14 @@ For each ``grasp_sim/resources/models/<name>/<name>.pt`` (with its manifest):
 * rectangle accuracy, top-1, on the dataset's image-wise and object-wise test splits (the first ``--eval-images``
   of each, 200 by default; ``python -m grasp_sim evaluate`` scores them all);
 * physical success with 95% Wilson intervals on the ``single``, ``multi`` and ``clutter`` protocols (the same
-  seeds, hence the same scenes, for every network), policy ``network:<weights>``, refinement off;
+  seeds, hence the same scenes, for every network), policy ``network:<weights>``, raw (refinement off) and, with
+  ``--refined`` (the default), refined too;
+* how it was trained: epochs, wall time, hardware, and whether it converged (its ``history.json`` says training
+  stopped on ``patience`` epochs without a better validation top-1) or was stopped by its budget; for the latter
+  the training rate and the hours the papers' schedule would take here, from ``benchmarks/train_rate.py``'s
+  ``train_rate.json`` when present;
 
-then the Spearman rank correlation between image-wise accuracy and each physical success rate. Writes
+then the Spearman rank correlation between image-wise accuracy and each physical success rate (raw). Writes
 ``<models>/TABLE.md`` and ``<models>/table.json``, and a model card ``<models>/<name>/<name>.md`` for each network (the
 manifest's training data, epochs, wall time, hardware, and the numbers above).
 """
@@ -40,7 +45,7 @@ def latency_ms(weights: Path) -> float:
     return measure_latency(module, (1, spec.in_channels, spec.input_size, spec.input_size), threads=2, repeats=20)
 
 
-def physical(weights: Path, protocol: str, trials: int | None, workers: int) -> dict:
+def physical(weights: Path, protocol: str, trials: int | None, workers: int, refine: bool = False) -> dict:
     from grasp_sim.bench.protocols import load_protocol
     from grasp_sim.bench.report import per_scene_table
     from grasp_sim.bench.runner import run_protocol
@@ -50,9 +55,9 @@ def physical(weights: Path, protocol: str, trials: int | None, workers: int) -> 
     pr = replace(pr, name=f"{pr.name}")
     out = Path(tempfile.mkdtemp(prefix="grasp_sim_table_"))
     try:
-        s = run_protocol(pr, f"network:{weights}", out, workers=workers, progress=False, figures=0)
+        s = run_protocol(pr, f"network:{weights}", out, workers=workers, progress=False, figures=0, refine=refine)
         recs = s.records
-        keep = Path(weights).parent / "runs" / protocol
+        keep = Path(weights).parent / "runs" / (protocol + ("-refine" if refine else ""))
         if keep.exists():
             shutil.rmtree(keep)
         keep.parent.mkdir(parents=True, exist_ok=True)
@@ -95,6 +100,8 @@ def main() -> int:
     ap.add_argument("--only", nargs="*", default=None)
     ap.add_argument("--eval-images", type=int, default=200, help="images of each test split scored (first N)")
     ap.add_argument("--latency-only", action="store_true", help="re-measure only the latency column (quiet machine)")
+    ap.add_argument("--render-only", action="store_true", help="rewrite TABLE.md and the cards from table.json")
+    ap.add_argument("--no-refined", dest="refined", action="store_false", help="measure raw success only")
     args = ap.parse_args()
 
     from grasp_sim.data.train import evaluate_checkpoint
@@ -111,6 +118,8 @@ def main() -> int:
                 _card(models / name, name, rows[name])
         table_path.write_text(json.dumps({"rows": rows}, indent=1) + "\n")
         names = []
+    if args.render_only:
+        names = []
     for name in names:
         if args.only and name not in args.only:
             continue
@@ -126,38 +135,81 @@ def main() -> int:
             "rect_ow": ev["object_wise"],
             "training": man.get("training_data"),
         }
+        row["stopped"] = _stopped(models / name)
         counts = {"single": args.single_trials, "multi": args.multi_rounds, "clutter": args.clutter_rounds}
         for proto, n in counts.items():
             row[proto] = physical(w, proto, n, args.workers)
             print(f"   {proto}: {_cell(row[proto])}", flush=True)
+            if args.refined:
+                row[f"{proto}_refined"] = physical(w, proto, n, args.workers, refine=True)
+                print(f"   {proto} refined: {_cell(row[f'{proto}_refined'])}", flush=True)
         rows[name] = row
         _card(models / name, name, row)
         table_path.write_text(json.dumps({"rows": rows}, indent=1) + "\n")
-    text = render(rows)
+    rates_path = models / "train_rate.json"
+    rates = json.loads(rates_path.read_text()) if rates_path.exists() else None
+    for name, row in rows.items():
+        row["stopped"] = _stopped(models / name) or row.get("stopped")
+        _card(models / name, name, row)
+    text = render(rows, rates)
     (models / "TABLE.md").write_text(text + "\n")
     print(text)
     return 0
 
 
-def render(rows: dict) -> str:
+def _stopped(folder: Path) -> str | None:
+    """Why the network's training stopped, from its history.json (None when it does not say: written before
+    training recorded it, i.e. stopped by the time budget of ``make train-all``)."""
+    h = folder / "history.json"
+    return json.loads(h.read_text()).get("stopped") if h.exists() else None
+
+
+def _status(r: dict, rate: dict | None) -> str:
+    t = r.get("training") or {}
+    if r.get("stopped") == "patience":
+        return f"converged ({t.get('patience')} epochs without a better val top-1)"
+    why = {"epochs": "its epoch limit", "time_budget": "its time budget"}.get(r.get("stopped"), "its time budget")
+    text = f"**not converged**: stopped by {why}"
+    if rate:
+        text += (f"; trains at {rate['images_per_s']:.1f} images/s here, so the papers' {rate['schedule_epochs']} "
+                 f"epochs of 8,000 images would take {rate['hours_for_schedule_on_10k']:.0f} h")  # fmt: skip
+    return text
+
+
+def render(rows: dict, rates: dict | None = None) -> str:
+    rate_rows = (rates or {}).get("rows", {})
     lines = [
-        "| network | parameters | CPU latency (batch 1, 2 threads) | rectangle top-1 IW | rectangle top-1 OW | "
-        "single | multi | clutter |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| network | parameters | CPU latency (batch 1, 2 threads) | epochs | training wall "
+        "| rectangle top-1 / top-5 IW | rectangle top-1 / top-5 OW | single raw | single refined | multi raw "
+        "| multi refined | clutter raw | clutter refined |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, r in sorted(rows.items()):
+        t = r.get("training") or {}
+        iw, ow = r["rect_iw"] or {}, r["rect_ow"] or {}
         lines.append(
             f"| {name} | {r['parameters']:,} | {r['latency_ms']:.0f} ms at {r['input_size']}² | "
-            f"{_pct((r['rect_iw'] or {}).get('top1'))} | {_pct((r['rect_ow'] or {}).get('top1'))} | "
-            f"{_cell(r.get('single'))} | {_cell(r.get('multi'))} | {_cell(r.get('clutter'))} |"
+            f"{t.get('epochs_trained', '-')} | {t.get('wall_s', 0):.0f} s | "
+            f"{_pct(iw.get('top1'))} / {_pct(iw.get('topk'))} | {_pct(ow.get('top1'))} / {_pct(ow.get('topk'))} | "
+            + " | ".join(_cell(r.get(k)) for k in ("single", "single_refined", "multi", "multi_refined", "clutter",
+                                                   "clutter_refined"))  # fmt: skip
+            + " |"
         )
-    iw = [(r["rect_iw"] or {}).get("top1") or 0.0 for r in rows.values()]
     lines.append("")
+    hw = sorted({(r.get("training") or {}).get("hardware") for r in rows.values()} - {None})
+    lines.append("Hardware (training): " + "; ".join(hw) + ".")
+    lines.append("")
+    lines.append("Training status of each row (a row that did not converge is not the architecture at its best):")
+    lines.append("")
+    for name, r in sorted(rows.items()):
+        lines.append(f"- {name}: {_status(r, rate_rows.get(name))}.")
+    lines.append("")
+    iw = [(r["rect_iw"] or {}).get("top1") or 0.0 for r in rows.values()]
     for proto in ("single", "multi", "clutter"):
         phys = [(r.get(proto) or {}).get("rate") or 0.0 for r in rows.values()]
         rho = spearman(iw, phys)
         lines.append(
-            f"Spearman rank correlation, image-wise rectangle accuracy vs {proto} success: "
+            f"Spearman rank correlation, image-wise rectangle accuracy vs {proto} success (raw): "
             + ("not defined (fewer than 3 networks)" if rho is None else f"{rho:+.2f}")
             + f" over {len(rows)} networks."
         )
@@ -182,6 +234,9 @@ def _card(folder: Path, name: str, r: dict) -> None:
         f"object-wise {_pct((r['rect_ow'] or {}).get('top1'))}.",
         f"- Physical success (UR5 + 2F-85, RealSense-like camera, refinement off): single {_cell(r.get('single'))}; "
         f"multi {_cell(r.get('multi'))}; clutter {_cell(r.get('clutter'))}.",
+        f"- Refined: single {_cell(r.get('single_refined'))}; multi {_cell(r.get('multi_refined'))}; clutter "
+        f"{_cell(r.get('clutter_refined'))}.",
+        f"- Training stopped: {r.get('stopped') or 'by its time budget (not recorded)'}.",
         "",
         "Measured by `python benchmarks/model_table.py`; the runs are in `runs/` beside this file (not committed).",
     ]

@@ -261,10 +261,11 @@ def generate_sample(args: tuple[GenerateConfig, int, str]) -> dict[str, Any]:
         body = world.sm.object_bodies[i]
         mesh = object_mesh_world(world.model, world.data, body)
         coms[i] = (world.data.xipos[body].copy(), float(world.model.body_mass[body]))
+        others = np.where(rgbd.seg == i, np.nan, height)  # everything but this object
         labels += label_object(
             mesh, i, height, K, T, stroke=gripper.stroke, pad_width=gripper.pad_width,
             pad_length=gripper.pad_length, finger_depth=gripper.finger_depth, rng=rng,
-            centre_of_mass=coms[i][0], mass=coms[i][1],
+            centre_of_mass=coms[i][0], mass=coms[i][1], others_height=others,
         )
     u0, v0 = _crop_box(K, T, layout, cfg.crop, rgbd.depth.shape)
     s = cfg.crop

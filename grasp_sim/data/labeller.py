@@ -25,7 +25,8 @@ Given the object's centre of mass and mass, a grasp whose weight torque about th
 Then the open gripper is checked against the whole scene on the height map of the overhead camera (perfect depth,
 so what the camera sees from above is what the fingers meet; anything under an overhang counts as solid, which is
 conservative): both finger footprints (pad width × finger thickness, ``clearance / 2`` outside each contact) must be
-clear down to the fingertips, and between the jaws nothing may reach the palm.
+clear down to the fingertips, and between the jaws nothing may reach the palm, nor may any other object reach
+above the fingertips there (the jaws would close on it too). The rectangles are checked every 2 mm.
 
 An object that yields fewer than ``min_labels`` from one round of ``samples_per_object`` points is sampled again,
 up to ``max_rounds`` rounds (thin, bumpy or hollow shapes, where most points fail; easy objects draw exactly what
@@ -64,6 +65,9 @@ class LabelConfig:
     max_per_object: int = 40
     min_labels: int = 8  # fewer than this from one round of samples: sample again ...
     max_rounds: int = 4  # ... up to this many rounds in all
+    #: how far beyond the central line's contacts the pads may first touch (something sticking out at the pads'
+    #: edges moves the contact there); further, the contact is at the pad's rim and the point is rejected
+    max_widening: float = float("inf")
     #: N·m about the closing axis (when the centre of mass is given). Measured (verify 0.4, 24 single scenes per
     #: set): 253 verified labels under 0.4 N·m lifted but for 3 pliers grasps at 0.16-0.19; above 0.8 N·m the
     #: 1.1 kg bleach bottle held by its neck or handle end slipped 5 of 5 (0.88-1.59 N·m), one peg board lifted.
@@ -74,7 +78,7 @@ class LabelConfig:
 #: for the pads, its height below the pads' reach, no solid stretch along its line, a width outside the stroke,
 #: faces outside the friction cone, another part at the pads' edges, a finger footprint or the palm blocked.
 REJECTIONS = ("steep_normal", "below_pads", "no_stretch", "width", "not_antipodal", "pad_edges", "fingers", "palm",
-              "torque")
+              "between_jaws", "torque")
 
 
 @dataclass(frozen=True)
@@ -196,17 +200,24 @@ def merge_gaps(intervals: list[tuple[float, float, int, int]], min_gap: float) -
     return merged
 
 
+#: spacing of the points at which a rectangle is checked against the height map (finer than the thinnest part a
+#: finger can hit: a 7 mm wrench, a 10 mm pliers handle)
+CLEAR_STEP = 0.002
+
+
 def _clear(
     height: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, centre: np.ndarray, h: np.ndarray,
-    along: float, across: float, limit: float, n: int = 5,
+    along: float, across: float, limit: float,
 ) -> bool:
-    """True when the scene's height map stays below ``limit`` over a rectangle (along × across) at ``centre``."""
-    a = np.linspace(-0.5, 0.5, n)
+    """True when the scene's height map stays below ``limit`` over a rectangle (along × across) at ``centre``,
+    sampled every :data:`CLEAR_STEP` or finer, edges included."""
+    a = np.linspace(-0.5, 0.5, max(2, math.ceil(along / CLEAR_STEP) + 1))
+    b = np.linspace(-0.5, 0.5, max(2, math.ceil(across / CLEAR_STEP) + 1))
     across_dir = np.array([-h[1], h[0], 0.0])
     pts = (
         centre[None, None, :]
         + a[:, None, None] * along * h[None, None, :]
-        + a[None, :, None] * across * across_dir[None, None, :]
+        + b[None, :, None] * across * across_dir[None, None, :]
     ).reshape(-1, 3)
     pts[:, 2] = limit
     T_cam_world = geo.invert_T(T_world_cam)
@@ -236,12 +247,15 @@ def label_object(
     stats: dict[str, int] | None = None,
     centre_of_mass: np.ndarray | None = None,
     mass: float = 0.0,
+    others_height: np.ndarray | None = None,
 ) -> list[Label]:
     """Labels for one object (see the module docstring). ``height`` is the scene's world-z map from perfect
     depth (NaN invalid); ``rng`` seeds the surface samples. An object that yields fewer than
     ``config.min_labels`` in ``samples_per_object`` points is sampled again, up to ``max_rounds`` times (bumpy,
     thin or hollow shapes, where most points fail). ``stats``, when given, counts the sampled points rejected at
-    each check (:data:`REJECTIONS`), the points tried and the labels kept before thinning."""
+    each check (:data:`REJECTIONS`), the points tried and the labels kept before thinning. ``others_height``, the
+    height map of everything but this object (its own pixels NaN), rejects grasps whose closing jaws would hold
+    another object too (anything of another object between the jaws above the fingertips)."""
     cfg = config or LabelConfig()
     tally = stats if stats is not None else {}
     for key in (*REJECTIONS, "candidates", "accepted"):
@@ -249,7 +263,7 @@ def label_object(
     labels: list[Label] = []
     for _ in range(max(1, cfg.max_rounds)):
         found = _label_round(mesh, index, height, K, T_world_cam, stroke, pad_width, pad_length, finger_depth,
-                             table_z, cfg, rng, centre_of_mass, mass)  # fmt: skip
+                             table_z, cfg, rng, centre_of_mass, mass, others_height)  # fmt: skip
         for key, v in found[1].items():
             tally[key] += v
         labels += found[0]
@@ -263,6 +277,7 @@ def _label_round(
     mesh: trimesh.Trimesh, index: int, height: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, stroke: float,
     pad_width: float, pad_length: float, finger_depth: float, table_z: float, cfg: LabelConfig,
     rng: np.random.Generator, com: np.ndarray | None = None, mass: float = 0.0,
+    others_height: np.ndarray | None = None,
 ) -> tuple[list[Label], dict[str, int]]:
     """One round of ``samples_per_object`` surface points: the labels found and the rejections per check."""
     tally = dict.fromkeys(REJECTIONS, 0)
@@ -317,6 +332,7 @@ def _label_round(
             tally["no_stretch"] += 1
             continue
         a_k, b_k, fa, fb = mine[0]
+        a0, b0 = a_k, b_k
         # Flat pads touch what sticks out furthest within them: widen the contacts to every stretch of the five
         # lines that reaches between the open fingers (beyond band_tolerance), until nothing more does.
         for _ in range(4):
@@ -333,6 +349,9 @@ def _label_round(
                 break
         else:
             tally["pad_edges"] += 1  # still growing: parts all along the line, no place for the fingers
+            continue
+        if a0 - a_k > cfg.max_widening or b_k - b0 > cfg.max_widening:
+            tally["pad_edges"] += 1  # the pads would first touch at their rim
             continue
         c1[k], c2[k] = a_k, b_k
         w_k = b_k - a_k
@@ -360,6 +379,11 @@ def _label_round(
         palm = centre[2] - 0.5 * pad_length + finger_depth - cfg.collision_margin
         if not _clear(height, K, T_world_cam, centre, h[k], width[k] + cfg.clearance, pad_width, palm):
             tally["palm"] += 1
+            continue
+        if others_height is not None and not _clear(
+            others_height, K, T_world_cam, centre, h[k], width[k] + cfg.clearance, pad_width, tip
+        ):
+            tally["between_jaws"] += 1
             continue
         if com is not None and gravity_torque(centre, h[k], com, mass) > cfg.max_gravity_torque:
             tally["torque"] += 1
