@@ -19,6 +19,8 @@ SCENES  ?= 10000
 # train-all: training seconds per network (empty: none, train until PATIENCE epochs without a better val top-1)
 BUDGET  ?=
 PATIENCE ?= 8
+# sim_v2 is seed 2 (sim_v1 was seed 1, the wood table, the labeller before issue 14)
+DATA_SEED ?= 2
 NETWORKS ?= efficient_grasp fagdnet ggcnn2 grconvnet3 improved_gcnn lrcnn rsconvnet
 export MUJOCO_GL ?= egl
 
@@ -43,7 +45,7 @@ sweep:
 	$(PY) -m grasp_sim sweep $(SWEEP) --workers $(WORKERS) --out $(OUT)/sweeps/$(SWEEP) --resume
 
 dataset:
-	$(PY) -m grasp_sim dataset --scenes $(SCENES) --out $(DATA) --workers $(WORKERS) --verify 0.03 --seed 1 --resume
+	$(PY) -m grasp_sim dataset --scenes $(SCENES) --out $(DATA) --workers $(WORKERS) --verify 0.03 --seed $(DATA_SEED) --resume
 
 train:
 	$(PY) -m grasp_sim train --network $(NETWORK) --data $(DATA) --out $(MODELS)/$(NETWORK) --recipe paper \

@@ -110,11 +110,13 @@ def main() -> int:
     models = Path(args.models)
     table_path = models / "table.json"
     rows = json.loads(table_path.read_text())["rows"] if table_path.exists() else {}
-    names = sorted(p.name for p in models.iterdir() if (p / f"{p.name}.pt").exists())
+    weights = {p.name: _weights(p) for p in models.iterdir() if p.is_dir()}
+    weights = {k: v for k, v in weights.items() if v is not None}
+    names = sorted(weights)
     if args.latency_only:
         for name in names:
             if name in rows:
-                rows[name]["latency_ms"] = latency_ms(models / name / f"{name}.pt")
+                rows[name]["latency_ms"] = latency_ms(weights[name])
                 _card(models / name, name, rows[name])
         table_path.write_text(json.dumps({"rows": rows}, indent=1) + "\n")
         names = []
@@ -123,7 +125,7 @@ def main() -> int:
     for name in names:
         if args.only and name not in args.only:
             continue
-        w = models / name / f"{name}.pt"
+        w = weights[name]
         man = read_manifest(w)
         print(f"== {name}", flush=True)
         ev = evaluate_checkpoint(w, args.data, split="test", limit=args.eval_images)
@@ -133,6 +135,7 @@ def main() -> int:
             "latency_ms": latency_ms(w),
             "rect_iw": ev["image_wise"],
             "rect_ow": ev["object_wise"],
+            "rect_data": Path(args.data).name,
             "training": man.get("training_data"),
         }
         row["stopped"] = _stopped(models / name)
@@ -157,6 +160,16 @@ def main() -> int:
     return 0
 
 
+def _weights(folder: Path) -> Path | None:
+    """The checkpoint of a model folder: ``<folder>/<folder>.pt``, or its only ``*.pt`` with a manifest
+    (``fagdnet_long/fagdnet.pt``); ``last.pt`` is a resume state, not a checkpoint."""
+    own = folder / f"{folder.name}.pt"
+    if own.exists():
+        return own
+    found = [p for p in folder.glob("*.pt") if p.name != "last.pt" and p.with_suffix(".json").exists()]
+    return found[0] if len(found) == 1 else None
+
+
 def _stopped(folder: Path) -> str | None:
     """Why the network's training stopped, from its history.json (None when it does not say: written before
     training recorded it, i.e. stopped by the time budget of ``make train-all``)."""
@@ -179,16 +192,17 @@ def _status(r: dict, rate: dict | None) -> str:
 def render(rows: dict, rates: dict | None = None) -> str:
     rate_rows = (rates or {}).get("rows", {})
     lines = [
-        "| network | parameters | CPU latency (batch 1, 2 threads) | epochs | training wall "
+        "| network | trained on / scored on | parameters | CPU latency (batch 1, 2 threads) | epochs | training wall "
         "| rectangle top-1 / top-5 IW | rectangle top-1 / top-5 OW | single raw | single refined | multi raw "
         "| multi refined | clutter raw | clutter refined |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, r in sorted(rows.items()):
         t = r.get("training") or {}
         iw, ow = r["rect_iw"] or {}, r["rect_ow"] or {}
         lines.append(
-            f"| {name} | {r['parameters']:,} | {r['latency_ms']:.0f} ms at {r['input_size']}² | "
+            f"| {name} | {t.get('dataset', '-')} / {r.get('rect_data', 'sim_v1')} | {r['parameters']:,} | "
+            f"{r['latency_ms']:.0f} ms at {r['input_size']}² | "
             f"{t.get('epochs_trained', '-')} | {t.get('wall_s', 0):.0f} s | "
             f"{_pct(iw.get('top1'))} / {_pct(iw.get('topk'))} | {_pct(ow.get('top1'))} / {_pct(ow.get('topk'))} | "
             + " | ".join(_cell(r.get(k)) for k in ("single", "single_refined", "multi", "multi_refined", "clutter",
@@ -217,6 +231,10 @@ def render(rows: dict, rates: dict | None = None) -> str:
 
 
 def _card(folder: Path, name: str, r: dict) -> None:
+    """The model card ``<folder>/<name>.md``; a folder whose checkpoint has another stem keeps its own card
+    (``fagdnet_long/fagdnet.md``, written by ``benchmarks/default_model.py``)."""
+    if not (folder / f"{name}.pt").exists():
+        return
     t = r.get("training") or {}
     lines = [
         f"# Model card: {name}",

@@ -166,8 +166,9 @@ def test_every_main_protocol_states_the_plain_appearance():
 
 
 def test_the_default_is_the_plain_table_and_the_dataset_generator_pins_its_own():
-    """``Appearance()`` is the plain table; the dataset generator renders the wood table it always did (sim_v1 and
-    the shipped networks were made with it), pinned by name, not by the default."""
+    """``Appearance()`` is the plain table; the dataset generator's ``wood_soft`` (sim_v1's, which the shipped
+    networks were made with) is pinned by name, not by the default (its own default, ``varied``, draws looks per
+    block: tests/test_data_generate.py)."""
     from grasp_sim.bench.protocols import parse_protocol
     from grasp_sim.data.generate import DATASET_APPEARANCE_NAME, GenerateConfig, _state
     from grasp_sim.world.scene import SceneConfig

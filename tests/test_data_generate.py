@@ -376,3 +376,28 @@ def test_training_stops_on_a_plateau_and_says_so(small_data, tmp_path):
     r2 = train(TrainConfig(**{**cfg.__dict__, "epochs": 8}), resume=True, progress=False)
     assert len(r2["history"]) == 3 and r2["stopped"] == "patience"
     assert [h["lr"] for h in hist["history"]] == pytest.approx([1e-12, 1e-12, 5e-13], rel=1e-9)
+
+
+def test_a_tape_roll_is_labelled_across_its_body_and_its_wall():
+    """The 60 mm tape roll with its 38 mm bore: the line through it is two stretches (wall, bore, wall), so both
+    candidates are tried — the whole body (60 mm, fits the 85 mm stroke with clearance) and one wall, whose flat
+    inner pad rests on the concave bore at its two edges (their mean normal is the closing line). Before both,
+    it had 0.5 labels per image, the one type under the floor."""
+    w = World(SceneConfig(objects=("tape_roll",)), noise="none")
+    try:
+        body = wall = 0
+        for seed in range(2):
+            mesh, labs, g = _labels_of(w, 0, seed)
+            top = mesh.vertices[mesh.vertices[:, 2] > mesh.vertices[:, 2].max() - 1e-3]
+            axis = top[:, :2].mean(axis=0)
+            for lab in labs:
+                r = float(np.linalg.norm(np.array(lab.position[:2]) - axis))
+                if r < 0.004 and abs(lab.width - 0.060) < 0.003:
+                    body += 1
+                elif 0.019 <= r <= 0.030 and 0.010 <= lab.width <= 0.020:
+                    wall += 1
+                else:
+                    raise AssertionError(f"a label {r * 1000:.1f} mm from the axis, {lab.width * 1000:.1f} mm wide")
+        assert body >= 4 and wall >= 4, (body, wall)
+    finally:
+        w.close()

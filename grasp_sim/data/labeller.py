@@ -322,54 +322,30 @@ def _label_round(
     cos_cone = math.cos(cone)
     zone = 0.5 * cfg.clearance + cfg.finger_thickness  # how far outside a contact an open finger reaches
     min_gap = zone + cfg.collision_margin
-    c1 = np.full(n, np.nan)
-    c2 = np.full(n, np.nan)
-    ok = np.zeros(n, bool)
+    found: list[tuple[int, float, float]] = []  # (point, contact in, contact out) of the candidates that pass
     for k in range(n):
         lines = [merge_gaps(solid_intervals(t_all[r], f_all[r], in_all[r]), min_gap) for r in range(k, len(dirs), n)]
         mine = [s for s in lines[0] if s[0] - 1e-5 <= reach <= s[1] + 1e-5]  # the one the sampled point is on
         if not mine:
             tally["no_stretch"] += 1
             continue
-        a_k, b_k, fa, fb = mine[0]
-        a0, b0 = a_k, b_k
-        # Flat pads touch what sticks out furthest within them: widen the contacts to every stretch of the five
-        # lines that reaches between the open fingers (beyond band_tolerance), until nothing more does.
-        for _ in range(4):
-            grown = False
-            for line in lines[1:]:
-                for s_in, s_out, f_in, f_out in line:
-                    if s_out <= a_k - zone or s_in >= b_k + zone:
-                        continue  # outside the open fingers' reach
-                    if s_in < a_k - cfg.band_tolerance:
-                        a_k, fa, grown = s_in, f_in, True
-                    if s_out > b_k + cfg.band_tolerance:
-                        b_k, fb, grown = s_out, f_out, True
-            if not grown:
-                break
-        else:
-            tally["pad_edges"] += 1  # still growing: parts all along the line, no place for the fingers
-            continue
-        if a0 - a_k > cfg.max_widening or b_k - b0 > cfg.max_widening:
-            tally["pad_edges"] += 1  # the pads would first touch at their rim
-            continue
-        c1[k], c2[k] = a_k, b_k
-        w_k = b_k - a_k
-        if not (cfg.min_width <= w_k and w_k + cfg.clearance <= stroke):
-            tally["width"] += 1
-            continue
-        if fn[fa] @ -h[k] < cos_cone or fn[fb] @ h[k] < cos_cone:  # antipodal: both faces within the cone
-            tally["not_antipodal"] += 1
-            continue
-        ok[k] = True
-    width = c2 - c1
+        candidates = [mine[0]]
+        if len(lines[0]) > 1:  # the whole object across its gaps too (a ring's body, when it fits the stroke)
+            candidates.append((lines[0][0][0], lines[0][-1][1], lines[0][0][2], lines[0][-1][3]))
+        for cand in candidates:
+            why = _check_candidate(cand, lines, h[k], fn, zone, cos_cone, stroke, cfg)
+            if why is None:
+                found.append((k, *_widened(cand, lines, zone, cfg)[:2]))
+            else:
+                tally[why] += 1
 
     labels: list[Label] = []
-    for k in np.flatnonzero(ok):
-        centre = base[k] - reach * h[k] + 0.5 * (c1[k] + c2[k]) * h[k]
+    for k, ck1, ck2 in found:
+        w_k = ck2 - ck1
+        centre = base[k] - reach * h[k] + 0.5 * (ck1 + ck2) * h[k]
         centre[2] = zc[k]
         tip = centre[2] - 0.5 * pad_length - cfg.collision_margin
-        off = 0.5 * width[k] + 0.5 * cfg.clearance + 0.5 * cfg.finger_thickness
+        off = 0.5 * w_k + 0.5 * cfg.clearance + 0.5 * cfg.finger_thickness
         if not all(
             _clear(height, K, T_world_cam, centre + s * off * h[k], h[k], cfg.finger_thickness, pad_width, tip)
             for s in (-1.0, 1.0)
@@ -377,11 +353,11 @@ def _label_round(
             tally["fingers"] += 1
             continue
         palm = centre[2] - 0.5 * pad_length + finger_depth - cfg.collision_margin
-        if not _clear(height, K, T_world_cam, centre, h[k], width[k] + cfg.clearance, pad_width, palm):
+        if not _clear(height, K, T_world_cam, centre, h[k], w_k + cfg.clearance, pad_width, palm):
             tally["palm"] += 1
             continue
         if others_height is not None and not _clear(
-            others_height, K, T_world_cam, centre, h[k], width[k] + cfg.clearance, pad_width, tip
+            others_height, K, T_world_cam, centre, h[k], w_k + cfg.clearance, pad_width, tip
         ):
             tally["between_jaws"] += 1
             continue
@@ -389,8 +365,66 @@ def _label_round(
             tally["torque"] += 1
             continue
         yaw = float(geo.wrap_half_pi(math.atan2(h[k][1], h[k][0])))
-        labels.append(Label((float(centre[0]), float(centre[1]), float(centre[2])), yaw, float(width[k]), index))
+        labels.append(Label((float(centre[0]), float(centre[1]), float(centre[2])), yaw, float(w_k), index))
     return labels, tally
+
+
+Stretch = tuple[float, float, int, int]
+
+
+def _widened(cand: Stretch, lines: list[list[Stretch]], zone: float, cfg: LabelConfig):
+    """Flat pads touch what sticks out furthest within them: the candidate's contacts widened to every stretch of
+    the pad-edge lines that reaches between the open fingers (beyond ``band_tolerance``), until nothing more
+    does. Returns (in, out, face in, face out, converged)."""
+    a_k, b_k, fa, fb = cand
+    for _ in range(4):
+        grown = False
+        for line in lines[1:]:
+            for s_in, s_out, f_in, f_out in line:
+                if s_out <= a_k - zone or s_in >= b_k + zone:
+                    continue  # outside the open fingers' reach
+                if s_in < a_k - cfg.band_tolerance:
+                    a_k, fa, grown = s_in, f_in, True
+                if s_out > b_k + cfg.band_tolerance:
+                    b_k, fb, grown = s_out, f_out, True
+        if not grown:
+            return a_k, b_k, fa, fb, True
+    return a_k, b_k, fa, fb, False
+
+
+def _check_candidate(
+    cand: Stretch, lines: list[list[Stretch]], h: np.ndarray, fn: np.ndarray, zone: float, cos_cone: float,
+    stroke: float, cfg: LabelConfig,
+) -> str | None:
+    """Why a candidate closing stretch fails (a key of :data:`REJECTIONS`), or None when it passes: the widened
+    contacts converge, stay within ``max_widening``, fit the stroke, and the pad normals are antipodal. A pad's
+    normal is the mean of the face normals of every line that touches it (within ``band_tolerance`` of the
+    contact): a flat pad on a concave bore rests on two symmetric edges, whose mean normal is the closing line."""
+    a_k, b_k, _, _, converged = _widened(cand, lines, zone, cfg)
+    if not converged:
+        return "pad_edges"  # still growing: parts all along the line, no place for the fingers
+    if cand[0] - a_k > cfg.max_widening or b_k - cand[1] > cfg.max_widening:
+        return "pad_edges"  # the pads would first touch at their rim
+    w_k = b_k - a_k
+    if not (cfg.min_width <= w_k and w_k + cfg.clearance <= stroke):
+        return "width"
+    n_in, n_out = np.zeros(3), np.zeros(3)
+    for line in lines:
+        for s_in, s_out, f_in, f_out in line:
+            if s_out <= a_k - zone or s_in >= b_k + zone:
+                continue
+            if abs(s_in - a_k) <= cfg.band_tolerance:
+                n_in += fn[f_in]
+            if abs(s_out - b_k) <= cfg.band_tolerance:
+                n_out += fn[f_out]
+    for v in (n_in, n_out):
+        norm = np.linalg.norm(v)
+        if norm < 1e-9:
+            return "not_antipodal"
+        v /= norm
+    if n_in @ -h < cos_cone or n_out @ h < cos_cone:  # antipodal: both pads' normals within the cone
+        return "not_antipodal"
+    return None
 
 
 def gravity_torque(tcp: np.ndarray, closing: np.ndarray, com: np.ndarray, mass: float) -> float:

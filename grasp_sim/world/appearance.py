@@ -35,9 +35,10 @@ lighting = "soft"`` (:data:`PLAIN`), and sweeps take ``appearance = [...]`` as a
 (:mod:`grasp_sim.bench.sweep`).
 
 ``Appearance()`` itself — what a protocol file of one's own without ``[appearance]`` and ``SceneConfig()`` get —
-is the same plain table under soft light. The dataset generator pins its own: the wood table under soft light
-(:data:`grasp_sim.data.generate.DATASET_APPEARANCE_NAME`), which is what the shipped networks were trained on, so
-generated datasets do not change with this default. ``tests/test_appearance.py`` checks both.
+is the same plain table under soft light. The dataset generator never uses this default: it draws a look per
+block of scenes from these presets (``--appearance varied``), or renders one named appearance for all, such as
+the wood table under soft light that ``sim_v1`` and the shipped networks were made with
+(:data:`grasp_sim.data.generate.DATASET_APPEARANCE_NAME`). ``tests/test_appearance.py`` checks both.
 """
 
 from __future__ import annotations
