@@ -218,6 +218,9 @@ def render(rows: dict, rates: dict | None = None) -> str:
     for name, r in sorted(rows.items()):
         lines.append(f"- {name}: {_status(r, rate_rows.get(name))}.")
     lines.append("")
+    lines.append("Learning curves (per epoch: losses, validation top-1/top-5, learning rate, training images/s): "
+                 "in each model card, `<name>/<name>.md` (`learning_curve.md` where the folder's card is its own).")
+    lines.append("")
     iw = [(r["rect_iw"] or {}).get("top1") or 0.0 for r in rows.values()]
     for proto in ("single", "multi", "clutter"):
         phys = [(r.get(proto) or {}).get("rate") or 0.0 for r in rows.values()]
@@ -234,6 +237,9 @@ def _card(folder: Path, name: str, r: dict) -> None:
     """The model card ``<folder>/<name>.md``; a folder whose checkpoint has another stem keeps its own card
     (``fagdnet_long/fagdnet.md``, written by ``benchmarks/default_model.py``)."""
     if not (folder / f"{name}.pt").exists():
+        curve = learning_curve(folder / "history.json")
+        if curve:
+            (folder / "learning_curve.md").write_text(f"# {name}: learning curve\n" + "\n".join(curve[2:]) + "\n")
         return
     t = r.get("training") or {}
     lines = [
@@ -258,7 +264,33 @@ def _card(folder: Path, name: str, r: dict) -> None:
         "",
         "Measured by `python benchmarks/model_table.py`; the runs are in `runs/` beside this file (not committed).",
     ]
+    lines += learning_curve(folder / "history.json")
     (folder / f"{name}.md").write_text("\n".join(lines) + "\n")
+
+
+def learning_curve(history: Path) -> list[str]:
+    """The card's learning curve: per epoch the losses, validation top-1/top-5, learning rate and training
+    images/s from ``history.json`` (empty when there is none)."""
+    if not history.exists():
+        return []
+    epochs = json.loads(history.read_text()).get("history") or []
+    if not epochs:
+        return []
+    out = [
+        "",
+        "## Learning curve (history.json)",
+        "",
+        "| epoch | train loss | val loss | val top-1 | val top-5 | lr | train images/s | epoch wall |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for e in epochs:
+        lr = f"{e['lr']:.0e}" if e.get("lr") is not None else "-"
+        rate = f"{e['images_per_s']:.1f}" if e.get("images_per_s") is not None else "-"
+        out.append(
+            f"| {e['epoch']} | {e['train_loss']:.4f} | {e['val_loss']:.4f} | {_pct(e.get('val_top1'))} "
+            f"| {_pct(e.get('val_top5'))} | {lr} | {rate} | {e.get('seconds', 0):.0f} s |"
+        )
+    return out
 
 
 if __name__ == "__main__":
