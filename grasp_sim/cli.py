@@ -380,6 +380,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         "loss": args.loss, "zoom_range": args.zoom_range, "lr_schedule": args.lr_schedule,
         "arch_kwargs": tuple(sorted(json.loads(args.arch_kwargs).items())) if args.arch_kwargs else None,
     }
+    overrides = {k: v for k, v in given.items() if v is not None and fields.get(k, v) != v}
     fields.update({k: v for k, v in given.items() if v is not None})
     cfg = TrainConfig(
         network=args.network, data=args.data, out=args.out or f"models/{args.network}", epochs=args.epochs,
@@ -388,6 +389,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     )
     if args.recipe == "paper" and not args.quiet:
         print(f"recipe: {RECIPE_SOURCES.get(args.network, 'no paper recipe: the shared settings')}")
+        if overrides:
+            print("overridden on the command line: " + ", ".join(f"{k}={v}" for k, v in overrides.items()))
     r = train(cfg, resume=args.resume, progress=not args.quiet)
     print(
         f"best validation top-1 {100 * r['best_top1']:.1f}% after {len(r['history'])} epochs (stopped: "

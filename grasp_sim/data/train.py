@@ -49,7 +49,7 @@ PAPER_RECIPES: dict[str, dict[str, Any]] = {
     "ggcnn2": {"input_size": 300, "lr": 1e-3, "batch_size": 8, "loss": "mse", "zoom_range": (0.5, 1.0)},
     "grconvnet3": {"input_size": 224, "lr": 1e-3, "batch_size": 8, "loss": "smooth_l1", "zoom_range": (0.5, 1.0),
                    "arch_kwargs": (("channel_size", 32),)},  # fmt: skip
-    "fagdnet": {"input_size": 240, "lr": 1e-3, "batch_size": 8, "loss": "l1", "zoom_range": (0.5, 1.0)},
+    "fagdnet": {"input_size": 240, "lr": 1e-3, "batch_size": 8, "loss": "smooth_l1", "zoom_range": (0.5, 1.0)},
     "efficient_grasp": {"input_size": 224, "lr": 1e-3, "batch_size": 8, "loss": "smooth_l1", "encoding": "gaussian",
                         "zoom_range": (0.5, 1.0)},  # fmt: skip
     "improved_gcnn": {"input_size": 224, "lr": 1e-3, "batch_size": 8, "loss": "smooth_l1", "encoding": "gaussian",
@@ -62,7 +62,8 @@ RECIPE_SOURCES: dict[str, str] = {
     "ggcnn2": "Morrison et al. 2020: 300 px depth, MSE, Adam; random rotation and zoom 0.5-1.0 (the GG-CNN code)",
     "grconvnet3": "Kumra et al. 2020: 224 px crops zoomed 0.5-1.0, random rotation, channel size 32, Smooth L1, "
     "Adam 1e-3, batch 8",
-    "fagdnet": "Zhong et al. 2024: 240 px, L1 loss, Adam 1e-3, batch 8, random crops, zooms and rotations",
+    "fagdnet": "Zhong et al. 2024: 240 px, Adam 1e-3, batch 8, random crops, zooms and rotations; its 'L1 loss' "
+    "is Smooth L1 by its Eq. 12 (0.5x^2 below 1, |x| - 0.5 above)",
     "efficient_grasp": "Cao et al.: 224 px, Gaussian labels (GGR), Adam 1e-3, batch 8, random crops, zooms and "
     "rotations",
     "improved_gcnn": "Improved-GCNN: 224 px, Gaussian labels, Smooth L1, Adam, batch 8 (its '10e-3' read as 1e-3), "

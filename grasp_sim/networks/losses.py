@@ -31,7 +31,8 @@ def grasp_loss(
     """Sum over the four maps of the mean per-pixel loss; returns ``(total, {map name: loss})``.
 
     pred, target: four tensors each (N × 1 × H × W, or N × H × W for targets).
-    kind: ``"smooth_l1"`` (β = ``beta``), ``"mse"`` or ``"l1"`` (FAGD-Net's).
+    kind: ``"smooth_l1"`` (β = ``beta``; FAGD-Net's Eq. 12, which its text calls "L1 loss"), ``"mse"`` or ``"l1"``
+    (plain L1: on sparse quality labels it pulls every pixel to the median, 0).
     """
     if len(pred) != 4 or len(target) != 4:
         raise ValueError(f"need 4 predicted and 4 target maps, got {len(pred)} and {len(target)}")
