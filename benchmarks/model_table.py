@@ -1,8 +1,7 @@
 """The table no paper has: for every trained network, offline accuracy and physical success side by side.
 
-    python benchmarks/model_table.py --data data/sim_v1 [--models grasp_sim/resources/models] [--single-trials 4]
-                                     [--clutter-rounds 10]
-                                     [--multi-rounds 10] [--workers 2] [--only NAME ...]
+    python benchmarks/model_table.py --data data/sim_v2 [--models grasp_sim/resources/models] [--single-trials 5]
+                                     [--multi-rounds 10] [--clutter-rounds 20] [--workers 2] [--only NAME ...]
 
 For each ``grasp_sim/resources/models/<name>/<name>.pt`` (with its manifest):
 
@@ -93,9 +92,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", required=True)
     ap.add_argument("--models", default="grasp_sim/resources/models")
-    ap.add_argument("--single-trials", type=int, default=4, help="attempts per object type in 'single'")
+    ap.add_argument("--single-trials", type=int, default=5, help="attempts per object type in 'single'")
     ap.add_argument("--multi-rounds", type=int, default=10)
-    ap.add_argument("--clutter-rounds", type=int, default=10)
+    ap.add_argument("--clutter-rounds", type=int, default=20)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--only", nargs="*", default=None)
     ap.add_argument("--eval-images", type=int, default=200, help="images of each test split scored (first N)")
