@@ -41,6 +41,18 @@ def reference(tmp_path_factory):
     return out / "results.jsonl"
 
 
+#: the interrupted runs: long enough (12 attempts) that a signal sent after the second record always lands while
+#: attempts are left (with SMALL's 6, two workers had sometimes written all 6 by the time the signal arrived)
+LONGER = {**SMALL, "name": "faults_longer", "attempts_per_object": 6}
+
+
+@pytest.fixture(scope="module")
+def reference_longer(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref_longer")
+    run_protocol(parse_protocol(dict(LONGER)), "oracle", out, workers=2, progress=False, figures=0)
+    return out / "results.jsonl"
+
+
 _DRIVER = """
 import os, resource, signal, sys
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -110,9 +122,9 @@ def test_an_output_folder_that_cannot_be_made_is_refused_before_any_work(tmp_pat
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT], ids=["kill-9", "ctrl-c"])
-def test_a_killed_or_interrupted_driver_resumes_without_loss_or_duplicates(tmp_path, reference, sig):
+def test_a_killed_or_interrupted_driver_resumes_without_loss_or_duplicates(tmp_path, reference_longer, sig):
     out = tmp_path / "run"
-    p = _driver(tmp_path, out, workers=2)
+    p = _driver(tmp_path, out, workers=2, protocol=LONGER)
     results = out / "results.jsonl"
     deadline = time.time() + 180
     while time.time() < deadline and not (results.exists() and results.read_text().count("\n") >= 2):
@@ -123,14 +135,14 @@ def test_a_killed_or_interrupted_driver_resumes_without_loss_or_duplicates(tmp_p
     if sig == signal.SIGINT:
         assert p.returncode == 130, err
     kept = read_records(results)
-    assert 2 <= len(kept) < 6
+    assert 2 <= len(kept) < 12
     resumed = run_protocol(
-        parse_protocol(dict(SMALL)), "oracle", out, workers=2, resume=True, progress=False, figures=0
+        parse_protocol(dict(LONGER)), "oracle", out, workers=2, resume=True, progress=False, figures=0
     )
     keys = [r.key for r in resumed.records]
-    assert len(keys) == len(set(keys)) == 6
+    assert len(keys) == len(set(keys)) == 12
     assert resumed.rounds_skipped == len({r.round for r in kept if r.round_done})
-    assert _lines(results) == _lines(reference)
+    assert _lines(results) == _lines(reference_longer)
 
 
 def test_a_hanging_policy_is_cut_off_and_the_run_goes_on(tmp_path):
