@@ -13,7 +13,7 @@ and ``split.json`` (image-wise and object-wise train/val/test) and ``dataset.jso
 second, label precision) at the end. Ids are ``000000``, ``000001``, ...; a sample whose ``_meta.json`` exists is
 complete (it is written last), so an interrupted run resumes with ``--resume`` and writes only the rest.
 
-Scenes: ``single`` / ``multi`` (3–6 objects, separated) / ``clutter`` (8–12 dropped) drawn by ``--mix``. The table
+Scenes: ``single`` / ``multi`` (3–5 objects, separated) / ``clutter`` (8–12 dropped) drawn by ``--mix``. The table
 and lighting (``--appearance``): ``varied`` by default — every block of ``appearance_block`` (20) scenes gets a
 table preset (cornell_white 20 %, wood 20 %, a seeded random colour and pattern 60 %) and a lighting preset
 (soft 35 %, overhead 25 %, 1–3 random lights 40 %), recorded per sample and counted in ``dataset.json``; or one named
