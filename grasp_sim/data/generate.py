@@ -270,7 +270,8 @@ def generate_sample(args: tuple[GenerateConfig, int, str]) -> dict[str, Any]:
     u0, v0 = _crop_box(K, T, layout, cfg.crop, rgbd.depth.shape)
     s = cfg.crop
     fx = K[0, 0]
-    rects, label_meta = [], []
+    rects: list[tuple[float, float, float, float, float]] = []
+    label_meta: list[dict[str, Any]] = []
     for lab in labels:
         ig = world_grasp_to_image(WorldGrasp(lab.position, lab.yaw, lab.width), K, T)
         length_px = gripper.pad_width * fx / max(1e-6, T[2, 3] - lab.position[2])
@@ -305,7 +306,7 @@ def generate_sample(args: tuple[GenerateConfig, int, str]) -> dict[str, Any]:
     Kc[0, 2] -= u0
     Kc[1, 2] -= v0
     verified = [lm["verified"] for lm in label_meta if lm["verified"] is not None]
-    meta = {
+    meta: dict[str, Any] = {
         "id": sid,
         "seed": [cfg.seed, index],
         "scene": {"type": kind, "objects": [pool[i] for i in active], "arm": cfg.arm, "gripper": cfg.gripper,
