@@ -33,6 +33,39 @@ def _toml(folder: Path) -> dict:
         return tomllib.load(f)
 
 
+def _down_in_object(quat) -> np.ndarray:
+    """The world's down direction in the object's frame for a pose quaternion (w, x, y, z)."""
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, np.asarray(quat, float) / np.linalg.norm(quat))
+    return m.reshape(3, 3).T @ np.array([0.0, 0.0, -1.0])
+
+
+def _assert_same_object_toml(new: Path, old: Path) -> None:
+    """Everything but the stable poses is identical text. The stable poses come from simulated drops, which a
+    MuJoCo or numpy release moves a little (a cluster more or less for the near-round apple), so they are
+    compared with tolerances: the pose count within 25%, and at least 75% of the new poses' probability on poses
+    that match a committed one (down direction within 5 deg, z within 1 mm; a pose's yaw is arbitrary, so its
+    quaternion is not compared as such)."""
+
+    def head(p: Path) -> list[str]:
+        lines = p.read_text().split("[[stable_poses]]")[0].splitlines()
+        return [ln for ln in lines if not ln.startswith("# stable_poses:")]
+
+    assert head(new) == head(old), new.parent.name
+    a, b = _toml(new.parent)["stable_poses"], _toml(old.parent)["stable_poses"]
+    assert abs(len(a) - len(b)) <= 0.25 * len(b), (new.parent.name, len(a), len(b))
+    downs = [_down_in_object(pb["quat"]) for pb in b]
+    matched = 0.0
+    for pa in a:
+        da = _down_in_object(pa["quat"])
+        if any(
+            float(np.dot(da, db)) >= np.cos(np.radians(5.0)) and abs(pa["z"] - pb["z"]) <= 1e-3
+            for db, pb in zip(downs, b, strict=True)
+        ):
+            matched += pa["probability"]
+    assert matched >= 0.75, (new.parent.name, matched)
+
+
 def _export(mesh: trimesh.Trimesh, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     mesh.export(path)
@@ -169,8 +202,9 @@ def test_ycb_import_reproduces_the_committed_objects(tmp_path):
     ids = ["005_tomato_soup_can", "025_mug", "013_apple"]  # a primitive, many pieces (too wide), one piece
     assert cli_main(["import-objects", str(YCB_SRC), "--prefix", "ycb_", "--out", str(tmp_path), "--only", *ids]) == 0
     for name in ("ycb_005_tomato_soup_can", "ycb_013_apple"):
-        for f in ("visual.obj", "object.toml"):
-            assert (tmp_path / name / f).read_text() == (CATALOG[name].folder / f).read_text(), (name, f)
+        new, old = tmp_path / name, CATALOG[name].folder
+        assert (new / "visual.obj").read_text() == (old / "visual.obj").read_text(), name
+        _assert_same_object_toml(new / "object.toml", old / "object.toml")
     assert "Calli" in (tmp_path / "YCB_ATTRIBUTION.md").read_text()
     d = _toml(tmp_path / "ycb_025_mug")
     assert d["convex_pieces"] == 54 and d["inertia_from"] in ("visual", "collision")
