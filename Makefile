@@ -32,8 +32,9 @@ setup:
 	# torch is pinned to the CPU build that installs here; an unpinned torch pulls a multi-GB CUDA build.
 	.venv/bin/pip install torch==2.13.0
 	.venv/bin/pip install -e '.[test,dev,ray,gym]'
-	# the linters exactly as `make lint` was last clean with (a new mypy release can add errors to old code)
-	.venv/bin/pip install ruff==0.17.8 mypy==2.5.0
+	# the linters exactly as `make lint` was last clean with (a new mypy release can add errors to old code), and
+	# the physics engine the CI baseline was measured with (a MuJoCo release changes seeded clutter outcomes)
+	.venv/bin/pip install ruff==0.17.8 mypy==2.5.0 mujoco==4.2.0
 
 test:
 	$(PY) -m pytest -q
