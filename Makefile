@@ -76,8 +76,7 @@ acceptance:
 	$(PY) benchmarks/default_model.py --workers $(WORKERS) --out $(OUT)/default_model
 
 table:
-	$(PY) benchmarks/model_table.py --data $(DATA) --workers $(WORKERS) --single-trials 5 --multi-rounds 10 \
-		--clutter-rounds 20
+	$(PY) benchmarks/model_table.py --data $(DATA) --workers $(WORKERS)
 
 soak:
 	$(PY) benchmarks/soak.py --workers $(WORKERS) --out $(OUT)/soak

@@ -34,10 +34,9 @@ def _toml(folder: Path) -> dict:
 
 
 def _down_in_object(quat) -> np.ndarray:
-    """The world's down direction in the object's frame for a pose quaternion (w, x, y, z)."""
-    m = np.zeros(9)
-    mujoco.mju_quat2Mat(m, np.asarray(quat, float) / np.linalg.norm(quat))
-    return m.reshape(3, 3).T @ np.array([0.0, 0.0, -1.0])
+    """``resting.down_direction`` of a committed quaternion, normalised first (it is rounded to 4 decimals)."""
+    q = np.asarray(quat, float)
+    return resting.down_direction(q / np.linalg.norm(q))
 
 
 def _assert_same_object_toml(new: Path, old: Path) -> None:
